@@ -1,0 +1,31 @@
+# `make demo` and `make test` do the whole set-up on a fresh machine: they
+# create .venv, install the package there (editable, with its compiled Cython
+# core) and then run the main job or the test suite.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+SOURCES := pyproject.toml setup.py $(wildcard */*.pyx */*.pxd)
+DEMO_OUT ?= runs/demo
+
+.PHONY: demo test bench install clean
+
+$(STAMP): $(SOURCES)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/clutch-ilc simulate --current 185 --out $(DEMO_OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(VENV)/bin/clutch-ilc bench
+
+clean:
+	rm -rf build *.egg-info */*.so */*.c $(VENV)

@@ -1,0 +1,53 @@
+"""`clutch-ilc` command line.
+
+Each subcommand is one module in `clutch_ilc.commands` with
+`add_subparser(subparsers)`; it sets `func(args) -> int` on its parser.
+Errors of clutch-ilc (`ClutchIlcError`) are printed as one line on stderr with
+exit status 1, unless `--debug` asks for the traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from ilc_core.errors import ClutchIlcError
+
+#: Subcommand modules, in the order `--help` lists them.
+COMMANDS = ["simulate"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="clutch-ilc",
+        description="Observer-based iterative learning control of a wet-clutch fill, "
+                    "against a simulated clutch ECU.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        importlib.import_module(f"clutch_ilc.commands.{name}").add_subparser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except ClutchIlcError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-ilc {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"clutch-ilc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

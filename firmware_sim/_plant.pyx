@@ -1,0 +1,1 @@
+# placeholder so the build works; the benchmark plant comes next

@@ -1,0 +1,99 @@
+"""Reference trajectory of the fill (SPEC §4, paper §4.2.2).
+
+Before contact the piston follows a smooth cubic to the contact position x_c;
+after contact the torque ramps at R [N m/s], blended in over t_b.  The other
+signal of each pair comes from the nominal model: y_d = h(x_d) before contact,
+x_d = h^-1(y_d) after.  First and second time derivatives are analytic on
+each side of t_c (after contact by implicit differentiation); the second
+derivatives jump at t_c and tick k with t_k = t_c takes the left value.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+from .model import ClutchModel
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    t_c: float = 0.185           # contact time [s]
+    ramp_rate: float = 1000.0    # torque ramp after contact [N m/s]
+    t_b: float = 0.020           # ramp blend time constant [s]
+    contact_sigmas: float = 3.0  # x_c = x_pz0 - contact_sigmas * sigma * N_c
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference on the tick grid; every array has shape (N,).
+
+    t [s]; piston_position x_d [m] with piston_velocity [m/s] and
+    piston_accel [m/s^2]; torque y_d [N m] with torque_rate [N m/s] and
+    torque_accel [N m/s^2].
+    """
+
+    t: np.ndarray
+    piston_position: np.ndarray
+    piston_velocity: np.ndarray
+    piston_accel: np.ndarray
+    torque: np.ndarray
+    torque_rate: np.ndarray
+    torque_accel: np.ndarray
+    contact_index: int  # last tick of the position-led phase (t_k <= t_c)
+
+    def x_derivs(self) -> np.ndarray:
+        """(3, N): z_d and its first two derivatives."""
+        return np.vstack([self.piston_position, self.piston_velocity, self.piston_accel])
+
+    def y_derivs(self) -> np.ndarray:
+        """(3, N): y_d and its first two derivatives."""
+        return np.vstack([self.torque, self.torque_rate, self.torque_accel])
+
+
+def build_reference(model: ClutchModel, n_ticks: int, Ts: float,
+                    settings: ReferenceSettings = ReferenceSettings()) -> Reference:
+    """Reference for `n_ticks` ticks of `Ts` seconds, t_k = k Ts."""
+    if n_ticks <= 0 or Ts <= 0:
+        raise ConfigError(f"reference needs n_ticks > 0 and Ts > 0, got {n_ticks}, {Ts}")
+    s = settings
+    t_end = (n_ticks - 1) * Ts
+    if not 0 < s.t_c < t_end:
+        raise ConfigError(f"reference.t_c = {s.t_c} s must lie inside the trial (0, {t_end}) s")
+    p = model.p
+    x_c = p.x_pz0 - s.contact_sigmas * p.sigma * p.N_c
+    t = np.arange(n_ticks) * Ts
+    # ticks at t <= t_c, with a tolerance so t_k = t_c exactly lands before
+    before = t <= s.t_c * (1 + 1e-12)
+    r = np.where(before, t / s.t_c, 1.0)
+    x = np.empty(n_ticks)
+    xd = np.empty(n_ticks)
+    xdd = np.empty(n_ticks)
+    y = np.empty(n_ticks)
+    yd = np.empty(n_ticks)
+    ydd = np.empty(n_ticks)
+
+    b = before
+    x[b] = x_c * (3 * r[b] ** 2 - 2 * r[b] ** 3)
+    xd[b] = x_c * (6 * r[b] - 6 * r[b] ** 2) / s.t_c
+    xdd[b] = x_c * (6 - 12 * r[b]) / s.t_c**2
+    h1 = model.torque_d1(x[b])
+    y[b] = model.torque(x[b])
+    yd[b] = h1 * xd[b]
+    ydd[b] = model.torque_d2(x[b]) * xd[b] ** 2 + h1 * xdd[b]
+
+    a = ~before
+    sa = t[a] - s.t_c
+    decay = np.exp(-sa / s.t_b)
+    y[a] = float(model.torque(x_c)) + s.ramp_rate * (sa - s.t_b * (1 - decay))
+    yd[a] = s.ramp_rate * (1 - decay)
+    ydd[a] = s.ramp_rate * decay / s.t_b
+    x[a] = model.torque_inverse(y[a])
+    h1 = model.torque_d1(x[a])
+    xd[a] = yd[a] / h1
+    xdd[a] = (ydd[a] - model.torque_d2(x[a]) * xd[a] ** 2) / h1
+
+    return Reference(t=t, piston_position=x, piston_velocity=xd, piston_accel=xdd,
+                     torque=y, torque_rate=yd, torque_accel=ydd,
+                     contact_index=int(np.count_nonzero(before)) - 1)
