@@ -154,11 +154,18 @@ cdef void piston_flow(const ClutchModel* m, double x1, double x2, Flow* out) noe
             dv1 = (alpha2 * dD1 + v * dB1) / den
             dv2 = (D * dalpha2 + v * dB2) / den
     out.v = v
-    out.P_p = (F0 + c * v) / m.A_p
     out.dv_dx1 = dv1
     out.dv_dx2 = dv2
-    out.dP_dx1 = (dF0 + dc * v + c * dv1) / m.A_p
-    out.dP_dx2 = c * dv2 / m.A_p
+    if x2 < 0.0 and -c * v > 0.5 * F0:
+        # draining against a stiff film: F0 + c v cancels; the flow equation
+        # v = -alpha sqrt(P_p - P_t) gives the same P_p (and partials) without it
+        out.P_p = m.P_t + v * v / alpha2
+        out.dP_dx1 = 2.0 * v * dv1 / alpha2
+        out.dP_dx2 = 2.0 * v * dv2 / alpha2 - v * v * dalpha2 / (alpha2 * alpha2)
+    else:
+        out.P_p = (F0 + c * v) / m.A_p
+        out.dP_dx1 = (dF0 + dc * v + c * dv1) / m.A_p
+        out.dP_dx2 = c * dv2 / m.A_p
 
 
 cdef double spool_drift(const ClutchModel* m, double x2, double P_p) noexcept nogil:

@@ -139,11 +139,16 @@ class ClutchModel:
             sgn = np.where(supply, -1.0, 1.0)
             dv1 = np.where(active, (alpha2 * dD1 + sgn * v * dB1) / den, 0.0)
             dv2 = np.where(active, (Dp * dalpha2 + sgn * v * dB2) / den, 0.0)
-        P_p = (F0 + c * v) / p.A_p
-        return {
-            "v": v, "P_p": P_p, "dv_dx1": dv1, "dv_dx2": dv2,
-            "dP_dx1": (dF0 + dc * v + c * dv1) / p.A_p, "dP_dx2": c * dv2 / p.A_p,
-        }
+        # draining against a stiff film F0 + c v cancels: use v = -alpha sqrt(P_p - P_t)
+        stiff_drain = (~supply) & (-c * v > 0.5 * F0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            P_p = np.where(stiff_drain, p.P_t + v * v / np.where(stiff_drain, alpha2, 1.0),
+                           (F0 + c * v) / p.A_p)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a2 = np.where(stiff_drain, alpha2, 1.0)
+            dP1 = np.where(stiff_drain, 2 * v * dv1 / a2, (dF0 + dc * v + c * dv1) / p.A_p)
+            dP2 = np.where(stiff_drain, 2 * v * dv2 / a2 - v * v * dalpha2 / a2**2, c * dv2 / p.A_p)
+        return {"v": v, "P_p": P_p, "dv_dx1": dv1, "dv_dx2": dv2, "dP_dx1": dP1, "dP_dx2": dP2}
 
     def chamber_pressure(self, x1, x2):
         return self.flow(x1, x2)["P_p"]
