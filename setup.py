@@ -7,6 +7,7 @@ from Cython.Build import cythonize
 from setuptools import Extension, setup
 
 EXTENSIONS = [
+    "ilc_core._fixed",
     "ilc_core._physics",
     "firmware_sim._plant",
 ]
