@@ -29,6 +29,7 @@ import tomli_w
 
 from firmware_sim.settings import PlantSettings, plant_params
 from ilc_core.errors import ConfigError
+from ilc_core.observer import ObserverSettings
 from ilc_core.params import ClutchParams
 from ilc_core.reference import ReferenceSettings
 
@@ -85,6 +86,8 @@ SECTIONS: dict[str, Section] = {
     "noise": Section("noise", NoiseSettings, non_negative, {"truncate_sigmas": positive}),
     "trial": Section("trial", TrialSettings, positive),
     "reference": Section("reference", ReferenceSettings, positive),
+    "observer": Section("observer", ObserverSettings, positive,
+                        {"x1_initial": non_negative, "x2_initial": any_value}),
 }
 
 
