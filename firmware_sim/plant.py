@@ -204,7 +204,7 @@ class BenchmarkPlant:
     def step(self, current_ma: float) -> TickSample:
         """Sample tick k at its start, then integrate it under `current_ma` [mA] held.
 
-        Cheap enough for a real-time ECU loop (a few microseconds compiled).
+        Cheap enough for a real-time ECU loop: under 10 us per tick compiled.
         """
         u = float(current_ma)
         if not math.isfinite(u):
@@ -231,6 +231,8 @@ class BenchmarkPlant:
         n = u.shape[0]
         if self._tick != 0 or self._noise.shape[0] != n:
             self.reset(n)
+        else:
+            self._engine.reset_state()  # even if `state` was set since reset()
         noise = np.ascontiguousarray(self._noise[:n])
         out = [np.empty(n) for _ in range(5)]
         self._engine.run(u, noise, *out)

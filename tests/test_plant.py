@@ -267,3 +267,10 @@ def test_constructor_refuses_bad_arguments(kwargs):
 def test_step_refuses_non_finite_current():
     with pytest.raises(ShapeError):
         make().step(float("inf"))
+
+
+def test_run_trial_ignores_a_state_set_before_it():
+    plant, fresh = make(sigma_w=0.0), make(sigma_w=0.0)
+    plant.state = [1.0e-3, 0.0, 0.0, 0.0, 5.0]
+    u = np.full(N, 185.0)
+    np.testing.assert_array_equal(plant.run_trial(u).piston_pos, fresh.run_trial(u).piston_pos)
