@@ -8,6 +8,9 @@ from setuptools import Extension, setup
 
 EXTENSIONS = [
     "ilc_core._fixed",
+    "ilc_core._ilc",
+    "ilc_core._nominal",
+    "ilc_core._observer",
     "ilc_core._physics",
     "firmware_sim._plant",
 ]

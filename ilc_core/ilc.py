@@ -4,7 +4,12 @@ Every law maps the stored trial i (current u_i (N,) [mA], measured torque
 y_i (N,) [N m], observer estimate x_hat_i (N, 2) [m], row k at t_k) to the
 next input u_{i+1} (N,) [mA], clipped to the input limits [0, 1200] mA.
 
-Shared signal processing (docs/algorithms.md §2):
+Shared signal processing (docs/algorithms.md §2).  The Q-filter acts on the
+*errors* (y_d - y_i and z_d' - C phi_i), which are then differentiated: the
+reference passes through the same filter as the measurement, so a feature
+the filtered measurement can never reproduce (the jump of y_d'' and z_d'' at
+t_c) leaves no persistent residual for the update to integrate trial after
+trial.
 
 * Q-filter: zero-phase second-order Butterworth, forward-backward, exactly
   `scipy.signal.filtfilt(b, a, x)` with its defaults (odd extension of
@@ -97,7 +102,7 @@ class ConventionalSettings:
 
     s0: float = 0.0
     s1: float = 0.0
-    s2_cap: float = 0.05
+    s2_cap: float = 1.0e-4
 
 
 @dataclass(frozen=True)
@@ -140,29 +145,28 @@ def derivatives_oracle(s: np.ndarray, Ts: float) -> np.ndarray:
 def proposed_oracle(model: ClutchModel, u, y, x_hat, y_ref, z_ref, gains: np.ndarray,
                     cutoff_hz: float, Ts: float) -> np.ndarray:
     """Eq. 6 in NumPy; y_ref, z_ref (3, N); gains (6, N); returns u_{i+1} (N,) [mA]."""
-    yd = derivatives_oracle(qfilter_oracle(y, cutoff_hz, Ts), Ts)
+    ey = derivatives_oracle(qfilter_oracle(y_ref[0] - y, cutoff_hz, Ts), Ts)
     cphi = model.flow(x_hat[:, 0], x_hat[:, 1])["v"]          # C phi = f1(x_hat): g has no x1 row
-    pd = derivatives_oracle(qfilter_oracle(cphi, cutoff_hz, Ts), Ts)
+    ep = derivatives_oracle(qfilter_oracle(z_ref[1] - cphi, cutoff_hz, Ts), Ts)
     G0y, G1y, G2y, G0x, G1x, G2x = gains
-    du = (G0y * (y_ref[0] - yd[0]) + G1y * (y_ref[1] - yd[1]) + G2y * (y_ref[2] - yd[2])
-          + G0x * (z_ref[0] - x_hat[:, 0]) + G1x * (z_ref[1] - pd[0]) + G2x * (z_ref[2] - pd[1]))
+    du = (G0y * ey[0] + G1y * ey[1] + G2y * ey[2]
+          + G0x * (z_ref[0] - x_hat[:, 0]) + G1x * ep[0] + G2x * ep[1])
     return np.clip(u + du, U_MIN, U_MAX)
 
 
 def conventional_gain_oracle(model: ClutchModel, x_hat: np.ndarray, s2_cap: float) -> np.ndarray:
-    """s2(t) = 1 / L_g L_f h(x_hat(t)) with 0 <= s2 <= s2_cap [mA/(N m/s^2)], (N,)."""
+    """s2(t) = 1 / L_g L_f h(x_hat(t)) with 0 < s2 <= s2_cap [mA/(N m/s^2)], (N,)."""
     lglfh = model.lg_lf_h(x_hat[:, 0], x_hat[:, 1])
-    with np.errstate(divide="ignore"):
-        inv = np.where(lglfh * s2_cap > 1.0, 1.0 / np.where(lglfh > 0, lglfh, 1.0), s2_cap)
-    return inv
+    safe = np.where(lglfh * s2_cap > 1.0, lglfh, 1.0)
+    return np.where(lglfh * s2_cap > 1.0, 1.0 / safe, s2_cap)
 
 
 def conventional_oracle(model: ClutchModel, u, y, x_hat, y_ref, s0: float, s1: float, s2_cap: float,
                         cutoff_hz: float, Ts: float) -> np.ndarray:
-    yd = derivatives_oracle(qfilter_oracle(y, cutoff_hz, Ts), Ts)
+    """Ahn et al. in NumPy; y_ref (3, N); returns u_{i+1} (N,) [mA]."""
+    ey = derivatives_oracle(qfilter_oracle(y_ref[0] - y, cutoff_hz, Ts), Ts)
     s2 = conventional_gain_oracle(model, x_hat, s2_cap)
-    du = s0 * (y_ref[0] - yd[0]) + s1 * (y_ref[1] - yd[1]) + s2 * (y_ref[2] - yd[2])
-    return np.clip(u + du, U_MIN, U_MAX)
+    return np.clip(u + s0 * ey[0] + s1 * ey[1] + s2 * ey[2], U_MIN, U_MAX)
 
 
 def plead_update(u, y, y_ref0, settings: PleadSettings, Ts: float) -> np.ndarray:
@@ -231,9 +235,8 @@ class _LawBase:
 class ProposedLaw(_LawBase):
     """Paper eq. 6 with the Q-filtered measured torque and the observer estimate.
 
-    u_{i+1} = u_i + sum_r G_{r,y} (y_d^(r) - yf^(r)) + G0x (z_d - x_hat1)
-              + G1x (z_d' - pf) + G2x (z_d'' - pf'),
-    yf = Q(y_i), pf = Q(f1(x_hat_i)) (C phi_i = f1(x_hat_i) since C g = 0).
+    u_{i+1} = u_i + sum_r G_{r,y} ey^(r) + G0x (z_d - x_hat1) + G1x ep + G2x ep',
+    ey = Q(y_d - y_i), ep = Q(z_d' - f1(x_hat_i)) (C phi_i = f1(x_hat_i) since C g = 0).
     """
 
     name = "proposed"
@@ -264,7 +267,7 @@ class ProposedLaw(_LawBase):
 
 
 class ConventionalLaw(_LawBase):
-    """Ahn et al.: u_{i+1} = u_i + s0 e + s1 e' + s2(t) e'', e = y_d - Q(y_i),
+    """Ahn et al.: u_{i+1} = u_i + s0 e + s1 e' + s2(t) e'', e = Q(y_d - y_i),
     s2(t) = 1 / L_g L_f h(x_hat_i(t)) capped at s2_cap."""
 
     name = "conventional"

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ShapeError
+from .errors import ConfigError, ShapeError
 from .model import ClutchModel
 from .params import NOMINAL, ClutchParams
 from .trajectory import SPOOL_TRAVEL
@@ -41,11 +41,17 @@ class NominalPlant:
 
     params : ClutchParams; Ts : tick [s]; substeps : RK4 sub-steps per tick;
     sigma_w : measurement-noise std [N m] (0: noise-free), truncated at
-    +-3 sigma_w; seed : seed of the noise generator (reset by `reset`).
+    +-3 sigma_w; seed : seed of the noise generator (reset by `reset`);
+    kernel : "f64" (compiled `_nominal.pyx`) or "oracle" (NumPy, this module).
     """
 
     def __init__(self, params: ClutchParams = NOMINAL, Ts: float = 1e-3, *, substeps: int = 10,
-                 sigma_w: float = 0.0, seed: int = 0):
+                 sigma_w: float = 0.0, seed: int = 0, kernel: str = "f64"):
+        if kernel not in ("f64", "oracle"):
+            raise ConfigError(f"nominal plant kernel must be 'f64' or 'oracle', got {kernel!r}")
+        if substeps < 1 or not Ts > 0:
+            raise ConfigError(f"nominal plant needs substeps >= 1 and Ts > 0, got {substeps}, {Ts}")
+        self.params, self.kernel = params, kernel
         self.model = ClutchModel(params)
         self.Ts, self.substeps, self.sigma_w, self.seed = float(Ts), int(substeps), float(sigma_w), seed
         self.reset()
@@ -80,9 +86,13 @@ class NominalPlant:
         n = u.shape[0]
         self.x = np.zeros(2)
         xs = np.empty((n, 2))
-        for k in range(n):
-            xs[k] = self.x
-            self.step(float(u[k]))
+        if self.kernel == "f64":
+            from . import _nominal
+            _nominal.run_trial(self.params, np.ascontiguousarray(u), self.substeps, self.Ts, SPOOL_TRAVEL, xs)
+        else:
+            for k in range(n):
+                xs[k] = self.x
+                self.step(float(u[k]))
         torque = self.model.torque(xs[:, 0])
         noise = np.zeros(n)
         if self.sigma_w > 0:
