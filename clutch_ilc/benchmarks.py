@@ -73,3 +73,85 @@ def plant_tick_ns() -> dict:
         result[kernel] = float(np.median([_median_step_ns(plant, current[:ticks])
                                           for _ in range(trials)]))
     return result
+
+
+def _observer_setup():
+    """Default config, reference, designed observer gains and one noisy trial."""
+    from ilc_core.model import ClutchModel
+    from ilc_core.observer import design_observer_gains
+    from ilc_core.reference import build_reference
+
+    from .config import load_config
+    from .factory import make_plant
+    from .profiles import fill_profile
+
+    cfg = load_config()
+    n, Ts = cfg.trial.n_ticks, cfg.trial.Ts
+    ref = build_reference(ClutchModel(cfg.nominal_params), n, Ts, cfg.reference)
+    gains = design_observer_gains(cfg.nominal_params, ref, Ts, cfg.noise.sigma_w, cfg.observer)
+    current = fill_profile(ref.t)
+    rec = make_plant(cfg).run_trial(current)
+    return cfg, ref, gains, current, np.asarray(rec.torque_meas, float)
+
+
+@benchmark("observer_step_ns")
+def observer_step_ns() -> dict:
+    """ns per observer tick (default [observer]: 4 sub-steps) on one N = 400 trial of
+    the benchmark plant under the default fill: `Observer.run` time / N, median
+    of 50 runs (f64) resp. 3 runs (oracle); also the median Python-level
+    `Observer.step` call (f64_step_call, includes the call overhead)."""
+    from ilc_core.observer import Observer
+
+    cfg, ref, gains, current, torque = _observer_setup()
+    n = current.shape[0]
+    clock = time.perf_counter_ns
+    result = {}
+    for kernel, runs in (("f64", 50), ("oracle", 3)):
+        obs = Observer(cfg.nominal_params, gains, cfg.trial.Ts, kernel=kernel)
+        times = []
+        for _ in range(runs):
+            t0 = clock()
+            obs.run(current, torque)
+            times.append((clock() - t0) / n)
+        result[kernel] = float(np.median(times))
+    obs = Observer(cfg.nominal_params, gains, cfg.trial.Ts, kernel="f64")
+    steps = np.empty(n)
+    for k in range(n):
+        t0 = clock()
+        obs.step(current[k], torque[k])
+        steps[k] = clock() - t0
+    result["f64_step_call"] = float(np.median(steps))
+    result["oracle/f64"] = result["oracle"] / result["f64"]
+    return result
+
+
+@benchmark("ilc_update_us")
+def ilc_update_us() -> dict:
+    """us per learning update of one N = 400 trial (proposed law, §3.1 gains,
+    50 Hz Q-filter), including validation: median of 50 (f64) resp. 5 (oracle) calls;
+    also the conventional law's f64 update."""
+    from ilc_core.gain_design import design_learning_gains, jacobian_bounds
+    from ilc_core.ilc import ConventionalLaw, ProposedLaw
+    from ilc_core.model import ClutchModel
+    from ilc_core.observer import Observer
+    from ilc_core.trajectory import desired_trajectory
+
+    cfg, ref, gains, current, torque = _observer_setup()
+    Ts = cfg.trial.Ts
+    model = ClutchModel(cfg.nominal_params)
+    x_hat = Observer(cfg.nominal_params, gains, Ts).run(current, torque)
+    law_gains = design_learning_gains(jacobian_bounds(model, desired_trajectory(model, ref).x, Ts, cfg.trial.T))
+    clock = time.perf_counter_ns
+    result = {}
+    for name, law, runs in (
+            ("f64", ProposedLaw(cfg.nominal_params, ref, Ts, law_gains, kernel="f64"), 50),
+            ("oracle", ProposedLaw(cfg.nominal_params, ref, Ts, law_gains, kernel="oracle"), 5),
+            ("conventional_f64", ConventionalLaw(cfg.nominal_params, ref, Ts, kernel="f64"), 50)):
+        times = []
+        for _ in range(runs):
+            t0 = clock()
+            law.update_arrays(current, torque, x_hat)
+            times.append((clock() - t0) / 1e3)
+        result[name] = float(np.median(times))
+    result["oracle/f64"] = result["oracle"] / result["f64"]
+    return result

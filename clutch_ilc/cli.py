@@ -15,7 +15,7 @@ import sys
 from ilc_core.errors import ClutchIlcError
 
 #: Subcommand modules, in the order `--help` lists them.
-COMMANDS = ["simulate", "bench"]
+COMMANDS = ["simulate", "bench", "gains"]
 
 
 def build_parser() -> argparse.ArgumentParser:

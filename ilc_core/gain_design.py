@@ -118,8 +118,8 @@ def design_learning_gains(bounds: JacobianBounds, weights: tuple[float, float, f
     weights (1, 1, 1) are the paper's literal choice (each gain at its bound).
     """
     w0, w1, w2 = weights
-    return ProposedGains(G0y=w0 * bounds.bound_G0y(), G1y=w1 * bounds.bound_G1y(),
-                         G2x=w2 * bounds.bound_G2x())
+    return ProposedGains(G0y=float(w0 * bounds.bound_G0y()), G1y=float(w1 * bounds.bound_G1y()),
+                         G2x=float(w2 * bounds.bound_G2x()))
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ class ObserverSettings:
     """
 
     q_piston: float = 1.0e-6
-    q_spool: float = 2.0e-6
+    q_spool: float = 3.0e-5
     table_points: int = 256
     substeps: int = 4
     spool_floor: float = 1.0e-5
