@@ -8,6 +8,7 @@ from setuptools import Extension, setup
 
 EXTENSIONS = [
     "ilc_core._fixed",
+    "ilc_core._fixed_kernels",
     "ilc_core._ilc",
     "ilc_core._nominal",
     "ilc_core._observer",

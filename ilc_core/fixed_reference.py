@@ -143,3 +143,110 @@ def lut2(table, x1: int, x2: int, x1_0: int, s1: int, x2_0: int, s2: int) -> int
     acc = ((S1 - f1) * (S2 - f2) * t(i1, i2) + (S1 - f1) * f2 * t(i1, i2 + 1)
            + f1 * (S2 - f2) * t(i1 + 1, i2) + f1 * f2 * t(i1 + 1, i2 + 1))
     return round_div(acc, S1 * S2)
+
+
+# ---------------------------------------------------------------------------
+# Kernel oracles: the integer algorithms of `_fixed_kernels.pyx` written with
+# the exact definitions above (docs/fixed_point.md §3).  `tab` is an
+# `ilc_core.tables.ModelTables`; every argument and result is a Python int.
+
+def shift_sat32(x: int, sh: int) -> int:
+    """sat32(round(x / 2^sh)) (sh >= 0, capped at 63) or sat32(x 2^-sh) (sh >= -31)."""
+    if sh >= 0:
+        return sat32(round_div(x, 2 ** min(sh, 63)))
+    return sat32(x * 2 ** min(-sh, 31))
+
+
+def q_flow(tab, x1: int, x2: int) -> dict:
+    """v Q30, P_p Q6 and the intermediates (sqrt_x2 Q32, T_sd Q18, phi Q30, s Q20)."""
+    s_ = tab.shift
+    ax = sat32(abs(x2))
+    supply = x2 >= 0
+    P_f = lut1(tab.P_f, x1, 0, s_)
+    b = 0 if supply else 1
+    T_sd = lut1(tab.T_sd[b], x1, 0, s_)
+    T_g = lut1(tab.T_g[b], x1, 0, s_)
+    D = max(0, (int(tab.P_s) - P_f) if supply else (P_f - int(tab.P_t)))
+    sq = sqrt_q(ax, 25)
+    p = mul_q(ax, sq, 28)
+    w = sat32(round_div(T_sd * p, 2**31))
+    r = min(round_div(T_g * p, 2**31), INT32_MAX)
+    s = isqrt64_round(r * r + 4 * 2**40)
+    phi = sat32(div_round64(2**51, r + s))
+    psi = sat32(round_div(r * phi, 2**20))
+    v = sat32(round_div(w * phi, 2**30))
+    dP = round_div(D * psi, 2**30)
+    return {"v": v if supply else -v, "P_p": sat32(P_f + dP if supply else P_f - dP),
+            "sqrt_x2": sq, "T_sd": T_sd, "phi": phi, "s": s}
+
+
+def q_dv_dx2(fl: dict) -> int:
+    a = sat32(round_div(fl["T_sd"] * fl["sqrt_x2"], 2**28))
+    a = sat32(round_div(a * fl["phi"], 2**30))
+    a = sat32(round_div(a * fl["phi"], 2**30))
+    return sat32(div_round64(3 * a * 2**22, fl["s"]))
+
+
+def q_spool_drift(tab, x2: int, P_p: int) -> int:
+    return sat32(-(round_div(int(tab.a22) * x2, 2**33) + round_div(int(tab.bP) * P_p, 2**28) + int(tab.c0)))
+
+
+def q_lg_lf_h(tab, x1: int, x2: int) -> int:
+    fl = q_flow(tab, x1, x2)
+    t = sat32(round_div(lut1(tab.dh, x1, 0, tab.shift) * q_dv_dx2(fl), 2**24))
+    return sat32(round_div(t * int(tab.g), 2**36))
+
+
+def q_gain_times(mant, expo, idx_scale: int, idx_q: int, x1: int, e: int) -> tuple[int, int]:
+    """K(x1) e in Q30 for both columns (mant, expo: (M, 2) sequences)."""
+    M = len(mant)
+    sidx = round_div(x1 * idx_scale, 2 ** (39 + idx_q - 24))
+    if sidx <= 0:
+        j, f = 0, 0
+    else:
+        j, f = divmod(sidx, 2**24)
+        if j >= M - 1:
+            j, f = M - 2, 2**24
+    res = []
+    for c in range(2):
+        t0 = shift_sat32(int(mant[j][c]) * e, int(expo[j][c]) + 16 - 30)
+        t1 = shift_sat32(int(mant[j + 1][c]) * e, int(expo[j + 1][c]) + 16 - 30)
+        res.append(sat32(t0 + round_div((t1 - t0) * f, 2**24)))
+    return res[0], res[1]
+
+
+def q_observer_step(tab, mant, expo, idx_scale, idx_q, hstep, x1_max, x2_max, substeps,
+                    x1: int, x2: int, u: int, y: int) -> tuple[int, int]:
+    """One observer tick (docs/algorithms.md §1.1) in exact integers."""
+    gu = sat32(round_div(int(tab.g) * u, 2**26))
+    for _ in range(substeps):
+        fl = q_flow(tab, x1, x2)
+        e = sat32(y - lut1(tab.h, x1, 0, tab.shift))
+        k1e, k2e = q_gain_times(mant, expo, idx_scale, idx_q, x1, e)
+        r1 = sat32(fl["v"] + k1e)
+        r2 = sat32(q_spool_drift(tab, x2, fl["P_p"]) + gu + k2e)
+        x1, x2 = (min(max(x1 + round_div(hstep * r1, 2**31), 0), x1_max),
+                  min(max(x2 + round_div(hstep * r2, 2**31), -x2_max), x2_max))
+    return x1, x2
+
+
+def q_filtfilt(x, coef) -> list[int]:
+    """Zero-phase DF1 biquad with odd extension (padlen 9), Q30 coefficients."""
+    n, pad = len(x), 9
+    x = [int(v) for v in x]
+    ext = ([sat32(2 * x[0] - x[pad - i]) for i in range(pad)] + x
+           + [sat32(2 * x[n - 1] - x[n - 2 - i]) for i in range(pad)])
+    b0, b1, b2, a1, a2 = (int(c) for c in coef)
+
+    def run(seq):
+        x1h = x2h = y1h = y2h = seq[0]
+        out = []
+        for xn in seq:
+            yn = sat32(round_div(b0 * xn + b1 * x1h + b2 * x2h - a1 * y1h - a2 * y2h, 2**30))
+            x2h, x1h, y2h, y1h = x1h, xn, y1h, yn
+            out.append(yn)
+        return out
+
+    fwd = run(ext)
+    bwd = run(fwd[::-1])[::-1]
+    return bwd[pad:pad + n]
