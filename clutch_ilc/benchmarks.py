@@ -106,7 +106,7 @@ def observer_step_ns() -> dict:
     n = current.shape[0]
     clock = time.perf_counter_ns
     result = {}
-    for kernel, runs in (("f64", 50), ("oracle", 3)):
+    for kernel, runs in (("f64", 50), ("q", 50), ("oracle", 3)):
         obs = Observer(cfg.nominal_params, gains, cfg.trial.Ts, kernel=kernel)
         times = []
         for _ in range(runs):
@@ -122,6 +122,7 @@ def observer_step_ns() -> dict:
         steps[k] = clock() - t0
     result["f64_step_call"] = float(np.median(steps))
     result["oracle/f64"] = result["oracle"] / result["f64"]
+    result["q/f64"] = result["q"] / result["f64"]
     return result
 
 
@@ -146,7 +147,9 @@ def ilc_update_us() -> dict:
     for name, law, runs in (
             ("f64", ProposedLaw(cfg.nominal_params, ref, Ts, law_gains, kernel="f64"), 50),
             ("oracle", ProposedLaw(cfg.nominal_params, ref, Ts, law_gains, kernel="oracle"), 5),
-            ("conventional_f64", ConventionalLaw(cfg.nominal_params, ref, Ts, kernel="f64"), 50)):
+            ("conventional_f64", ConventionalLaw(cfg.nominal_params, ref, Ts, kernel="f64"), 50),
+            ("q", ProposedLaw(cfg.nominal_params, ref, Ts, law_gains, kernel="q"), 50),
+            ("conventional_q", ConventionalLaw(cfg.nominal_params, ref, Ts, kernel="q"), 50)):
         times = []
         for _ in range(runs):
             t0 = clock()

@@ -53,19 +53,24 @@ def _qtables(params: ClutchParams) -> "_k.QTables":
 
 def coefficient(value: float, headroom_bits: int = 1) -> tuple[int, int]:
     """(mantissa, q) of a positive or negative constant with a block exponent."""
+    value = float(value)
     q = block_exponent(value, headroom_bits)
-    return int(quantize(value, q)), q
+    return max(-(2**31), min(2**31 - 1, math.floor(value * 2.0**q + 0.5))), q
 
 
+@lru_cache(maxsize=32)
 def qfilter_coefficients(cutoff_hz: float, Ts: float) -> np.ndarray:
-    """(5,) int32 Q30: b0, b1, b2, a1, a2 of the second-order Butterworth."""
+    """(5,) int32 Q30 (read-only, cached): b0, b1, b2, a1, a2 of the second-order Butterworth."""
     nyq = 0.5 / Ts
     if not 0.0 < cutoff_hz < nyq:
         raise ConfigError(f"Q-filter cutoff {cutoff_hz!r} Hz must lie in (0, {nyq:g}) Hz")
     b, a = signal.butter(2, cutoff_hz / nyq)
-    return quantize(np.array([b[0], b[1], b[2], a[1], a[2]]), 30)
+    c = quantize(np.array([b[0], b[1], b[2], a[1], a[2]]), 30)
+    c.flags.writeable = False
+    return c
 
 
+@lru_cache(maxsize=32)
 def deriv_constants(Ts: float) -> tuple:
     """((1/(2Ts), q), (1/Ts, q), (1/Ts^2, q)) as block-exponent int32 constants."""
     if not Ts > 0:
