@@ -179,3 +179,21 @@ def test_config_section_observer():
     assert cfg.with_values("observer", substeps=2).observer.substeps == 2
     with pytest.raises(ConfigError, match="observer"):
         cfg.with_values("observer", q_spool=-1.0)
+
+
+def test_controller_modules_stay_pure():
+    """ilc_core's observer and learning modules load no bus, no clock, no threads of their own."""
+    import pathlib
+    import re
+    import subprocess
+
+    code = ("import sys, ilc_core.observer, ilc_core.ilc, ilc_core.gain_design, ilc_core.nominal_sim; "
+            "print(' '.join(m for m in ('can', 'cantools') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == ""
+    root = pathlib.Path(__file__).resolve().parents[1] / "ilc_core"
+    for name in ("observer.py", "ilc.py", "gain_design.py", "nominal_sim.py", "trajectory.py",
+                 "_observer.pyx", "_ilc.pyx", "_nominal.pyx"):
+        text = (root / name).read_text()
+        assert not re.search(r"^\s*(import|from)\s+(can|cantools|time|threading)\b", text, re.M), name
+        assert not re.search(r"^\s*print\(", text, re.M), name
