@@ -197,3 +197,17 @@ def test_controller_modules_stay_pure():
         text = (root / name).read_text()
         assert not re.search(r"^\s*(import|from)\s+(can|cantools|time|threading)\b", text, re.M), name
         assert not re.search(r"^\s*print\(", text, re.M), name
+
+
+def test_f64_matches_oracle_anywhere_in_the_box():
+    """Random starts over the whole clamp box (exhaust side, deep contact, the stops)
+    and random inputs: the compiled tick equals the oracle's."""
+    rng = np.random.default_rng(11)
+    fast = Observer(NOMINAL, GAINS, TS, kernel="f64")
+    slow = Observer(NOMINAL, GAINS, TS, kernel="oracle")
+    for _ in range(40):
+        x0 = (rng.uniform(0.0, GAINS.x1_max), rng.uniform(-GAINS.x2_max, GAINS.x2_max))
+        u = rng.uniform(0.0, 1200.0, 8)
+        y = rng.uniform(0.0, 600.0, 8)
+        np.testing.assert_allclose(fast.run(u, y, x0), slow.run(u, y, x0), rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(fast.state, slow.state, rtol=1e-9, atol=1e-14)
