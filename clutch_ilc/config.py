@@ -33,6 +33,8 @@ from ilc_core.observer import ObserverSettings
 from ilc_core.params import ClutchParams
 from ilc_core.reference import ReferenceSettings
 
+from .learning_settings import ConventionalSettings, LearningSettings, PleadSettings, ProposedSettings
+
 Rule = Callable[[Any], "str | None"]  # returns an error text or None
 
 
@@ -88,6 +90,12 @@ SECTIONS: dict[str, Section] = {
     "reference": Section("reference", ReferenceSettings, positive),
     "observer": Section("observer", ObserverSettings, positive,
                         {"x1_initial": non_negative, "x2_initial": any_value}),
+    "learning": Section("learning", LearningSettings, positive),
+    "proposed": Section("proposed", ProposedSettings, non_negative,
+                        {"contact_blend_s": positive, "error_cutoff_hz": positive}),
+    "conventional": Section("conventional", ConventionalSettings, non_negative,
+                            {"s2_cap": positive, "error_cutoff_hz": positive}),
+    "plead": Section("plead", PleadSettings, positive, {"lead_ticks": non_negative}),
 }
 
 
@@ -190,6 +198,9 @@ def _cross_checks(cfg: Config) -> None:
     nom = cfg.sections["nominal"]
     if nom.R_i >= nom.R_o:
         raise ConfigError(f"[nominal] R_i = {nom.R_i!r}: must be smaller than R_o = {nom.R_o!r}")
+    variant = cfg.sections["proposed"].variant
+    if variant not in ("scheduled", "literal"):
+        raise ConfigError(f"[proposed] variant = {variant!r}: must be 'scheduled' or 'literal'")
     ref = cfg.sections["reference"]
     if ref.t_c >= tr.T:
         raise ConfigError(f"[reference] t_c = {ref.t_c!r}: must be inside the trial (T = {tr.T!r} s)")

@@ -1,0 +1,135 @@
+"""The learning loop: trial after trial, play the input, observe, learn.
+
+Trial i plays u_i tick by tick into the plant while the observer runs on what
+a TCU sees (the commanded current and the measured torque); the stored trial
+then goes to the learning law, which returns u_{i+1}.  Metrics (SPEC §7) are
+taken on the bench-only noise-free torque and never reach the law.
+
+The plant and the observer are injected (anything with `reset()`/`run_trial()`
+resp. `reset()`/`run()`), so the same loop drives the in-process plant and,
+later, the clutch ECU behind a CAN bus.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from ilc_core.errors import DivergenceError, ShapeError
+
+from .metrics import converged_max_error, input_roughness, is_monotonic, tracking_errors
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class StoredTrial:
+    """What the TCU stores of one trial; arrays shape (N,) unless stated.
+
+    current [mA] (the input played), torque_meas [N m] (measured, noisy),
+    x_hat (N, 2) [m] (observer estimate of piston and spool position at the
+    tick of each measurement).
+    """
+
+    current: np.ndarray
+    torque_meas: np.ndarray
+    x_hat: np.ndarray
+
+
+class LearningLaw(Protocol):
+    name: str
+
+    def update(self, trial: StoredTrial) -> np.ndarray:
+        """u_{i+1}, shape (N,) [mA], from the stored trial i."""
+
+    def describe(self) -> dict:
+        """Settings and gains, JSON-serialisable."""
+
+
+@dataclass
+class LearningResult:
+    method: str
+    t: np.ndarray
+    rmse_nm: list[float] = field(default_factory=list)
+    max_error_nm: list[float] = field(default_factory=list)
+    diagnostics: list[dict] = field(default_factory=list)
+    u_initial: np.ndarray | None = None
+    u_final: np.ndarray | None = None
+    #: bench + controller signals of selected trials, keyed by 1-based trial number
+    trials: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    law: dict = field(default_factory=dict)
+
+    @property
+    def iterations(self) -> int:
+        return len(self.max_error_nm)
+
+    def summary(self) -> dict:
+        return {
+            "rmse_nm": self.rmse_nm,
+            "max_error_nm": self.max_error_nm,
+            "converged_max_error_nm": converged_max_error(self.max_error_nm),
+            "converged_rmse_nm": converged_max_error(self.rmse_nm),
+            "monotonic": is_monotonic(self.max_error_nm),
+            "input_roughness": input_roughness(self.u_final, self.t),
+            "input_roughness_initial": input_roughness(self.u_initial, self.t),
+            "gains": self.law.get("gains", {}),
+            "law": self.law,
+        }
+
+
+def default_snapshots(iterations: int) -> list[int]:
+    """1-based trial numbers whose signals are kept for the figures."""
+    marks = [1, 2, 5, 10, 20, 50, 100, 200, 300, 500, 1000]
+    return sorted({m for m in marks if m <= iterations} | {iterations})
+
+
+def run_learning(plant, observer, law: LearningLaw, torque_ref: np.ndarray, piston_ref: np.ndarray,
+                 u0: np.ndarray, iterations: int, *, snapshots: Sequence[int] | None = None,
+                 on_trial: Callable[[int, float, float], None] | None = None,
+                 diagnose: Callable[[StoredTrial], dict] | None = None) -> LearningResult:
+    """Run `iterations` trials of learning; returns per-trial metrics and snapshots.
+
+    plant : has `run_trial(current (N,)) -> record` with attributes t,
+        torque_meas, torque_true, piston_pos, chamber_pressure, spool_pos.
+    observer : has `run(current (N,), torque_meas (N,)) -> x_hat (N, 2)`
+        (resetting itself to its initial estimate at each call).
+    torque_ref, piston_ref : (N,) [N m], [m]: for the metrics and figures.
+    on_trial(i, rmse, max) : called after each trial (progress display).
+    """
+    u = np.array(u0, dtype=float)
+    if u.ndim != 1 or u.shape != np.shape(torque_ref):
+        raise ShapeError(f"initial input must have shape {np.shape(torque_ref)}, got {u.shape}")
+    keep = set(default_snapshots(iterations) if snapshots is None else snapshots)
+    result = LearningResult(method=law.name, t=None, u_initial=u.copy(), law=law.describe())
+    for i in range(1, iterations + 1):
+        rec = plant.run_trial(u)
+        x_hat = observer.run(u, rec.torque_meas)
+        if result.t is None:
+            result.t = np.asarray(rec.t, dtype=float)
+        rmse, mx = tracking_errors(torque_ref, rec.torque_true)
+        if not (np.isfinite(rmse) and np.all(np.isfinite(x_hat))):
+            raise DivergenceError(f"{law.name}: trial {i} produced non-finite signals")
+        result.rmse_nm.append(rmse)
+        result.max_error_nm.append(mx)
+        stored = StoredTrial(current=u.copy(), torque_meas=np.asarray(rec.torque_meas, float), x_hat=x_hat)
+        if diagnose is not None:
+            result.diagnostics.append(diagnose(stored))
+        if i in keep:
+            result.trials[i] = {
+                "current_ma": u.copy(),
+                "torque_meas_nm": np.asarray(rec.torque_meas, float).copy(),
+                "torque_true_nm": np.asarray(rec.torque_true, float).copy(),
+                "piston_pos_m": np.asarray(rec.piston_pos, float).copy(),
+                "piston_hat_m": x_hat[:, 0].copy(),
+                "chamber_pressure_pa": np.asarray(rec.chamber_pressure, float).copy(),
+                "spool_pos_m": np.asarray(rec.spool_pos, float).copy(),
+            }
+        if on_trial is not None:
+            on_trial(i, rmse, mx)
+        if i < iterations:
+            u = np.asarray(law.update(stored), dtype=float)
+        log.debug("%s trial %d: rmse %.3f max %.3f", law.name, i, rmse, mx)
+    result.u_final = u.copy()
+    return result

@@ -1,0 +1,131 @@
+"""The three learning methods of the comparison, built from a `Config`.
+
+    proposed      paper eq. 6 (observer-based, lower-order derivatives)
+    conventional  paper §4.2.3, Ahn et al. model-inverse gain on y''
+    plead         Bristow et al. P-type with phase lead and Q-filter
+
+plus `proposed-literal`, the proposed law with the paper's §3.1 gains and
+nothing else, kept runnable to show that it diverges on this benchmark.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ilc_core import gain_design, ilc
+from ilc_core.errors import ConfigError
+from ilc_core.model import ClutchModel
+from ilc_core.observer import make_observer
+from ilc_core.reference import Reference, build_reference
+from ilc_core.trajectory import desired_trajectory
+
+from .config import Config
+from .profiles import fill_profile
+
+METHODS = ("proposed", "conventional", "plead", "proposed-literal")
+#: the methods `compare` runs by default
+DEFAULT_COMPARE = ("proposed", "conventional", "plead", "proposed-literal")
+
+
+class UpdateQFiltered:
+    """u_{i+1} = clip(Q[law(u_i)]): a zero-phase low-pass on the whole update
+    (Bristow et al. 2006, the standard robustification of ILC)."""
+
+    def __init__(self, law, cutoff_hz: float, Ts: float):
+        self.law, self.cutoff_hz, self.Ts = law, float(cutoff_hz), float(Ts)
+        self.name = law.name
+        ilc.butter2(self.cutoff_hz, self.Ts)  # validates the cutoff
+
+    def update(self, trial) -> np.ndarray:
+        u = self.law.update(trial)
+        return np.clip(ilc.qfilter(u, self.cutoff_hz, self.Ts), ilc.U_MIN, ilc.U_MAX)
+
+    def describe(self) -> dict:
+        d = dict(self.law.describe())
+        d["update_cutoff_hz"] = self.cutoff_hz
+        return d
+
+
+@dataclass
+class MethodSetup:
+    name: str
+    law: object
+    observer: object
+    reference: Reference
+    u0: np.ndarray
+    diagnose: Callable | None = None
+
+
+def reference_of(cfg: Config) -> Reference:
+    return build_reference(ClutchModel(cfg.nominal_params), cfg.trial.n_ticks, cfg.trial.Ts, cfg.reference)
+
+
+def initial_input(cfg: Config, reference: Reference) -> np.ndarray:
+    s = cfg.learning
+    return fill_profile(reference.t, fast_fill_ma=s.fast_fill_ma, fast_fill_s=s.fast_fill_s,
+                        hold_ma=s.hold_ma, ramp_start_s=cfg.reference.t_c, ramp_rate_ma_s=s.ramp_rate_ma_s)
+
+
+def literal_gains(cfg: Config, reference: Reference) -> ilc.ProposedGains:
+    """The paper's §3.1 gains along the desired trajectory of the reference."""
+    model = ClutchModel(cfg.nominal_params)
+    bounds = gain_design.jacobian_bounds(model, desired_trajectory(model, reference).x, cfg.trial.Ts, cfg.trial.T)
+    return gain_design.design_learning_gains(bounds)
+
+
+def scheduled_gains(s, reference: Reference) -> ilc.ProposedGains:
+    """Per-tick gains of the 'scheduled' variant (see ProposedSettings)."""
+    t_c = reference.t[reference.contact_index]
+    after = 1.0 / (1.0 + np.exp(-(reference.t - t_c) / s.contact_blend_s))
+    w = s.before_contact_scale + (1.0 - s.before_contact_scale) * after
+    G0y = s.G0y_after * w
+    return ilc.ProposedGains(G0y=G0y, G1y=G0y * s.lead_s, G0x=s.G0x, G1x=s.G1x, G2x=s.G2x)
+
+
+def _rho_diagnostic(cfg: Config, gains: ilc.ProposedGains):
+    model = ClutchModel(cfg.nominal_params)
+    Ts, T = cfg.trial.Ts, cfg.trial.T
+
+    def diagnose(trial) -> dict:
+        rep = gain_design.convergence_factor(gain_design.jacobian_bounds(model, trial.x_hat, Ts, T), gains)
+        return {"rho_max": rep.max, "rho_mean": rep.mean}
+
+    return diagnose
+
+
+def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
+    """Law, observer, reference and initial input of one method."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
+    P, Ts = cfg.nominal_params, cfg.trial.Ts
+    ref = reference_of(cfg)
+    observer = make_observer(P, ref, Ts, cfg.noise.sigma_w, cfg.observer, kernel=kernel)
+    u0 = initial_input(cfg, ref)
+    diagnose = None
+    if name in ("proposed", "proposed-literal"):
+        s = cfg.proposed
+        variant = "literal" if name == "proposed-literal" else s.variant
+        if variant == "literal":
+            gains = literal_gains(cfg, ref)
+        elif variant == "scheduled":
+            gains = scheduled_gains(s, ref)
+        else:
+            raise ConfigError(f"[proposed] variant = {variant!r}: must be 'scheduled' or 'literal'")
+        law = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        if variant == "scheduled" and s.update_cutoff_hz > 0:
+            law = UpdateQFiltered(law, s.update_cutoff_hz, Ts)
+        diagnose = _rho_diagnostic(cfg, gains)
+        if name == "proposed-literal":
+            law.name = "proposed-literal"
+    elif name == "conventional":
+        s = cfg.conventional
+        law = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
+                                  ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        if s.update_cutoff_hz > 0:
+            law = UpdateQFiltered(law, s.update_cutoff_hz, Ts)
+    else:
+        s = cfg.plead
+        law = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
+    return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)

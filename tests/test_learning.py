@@ -1,0 +1,82 @@
+"""The learning loop and the learn/compare commands (issue 4).
+
+The full 300-trial comparison is the demo; here short runs check that
+learning reduces the error and that the output files have the promised shape.
+"""
+import json
+
+import numpy as np
+import pytest
+
+from clutch_ilc import cli
+from clutch_ilc.config import load_config
+from clutch_ilc.factory import make_plant
+from clutch_ilc.learning import run_learning
+from clutch_ilc.methods import build_method
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.mark.parametrize("method", ["proposed", "plead"])
+def test_short_learning_run_reduces_the_error(cfg, method):
+    setup = build_method(cfg, method)
+    cfg_pl = cfg if method == "proposed" else cfg.with_values("plead", L=0.3, cutoff_hz=40.0)
+    if method == "plead":
+        setup = build_method(cfg_pl, method)
+    res = run_learning(make_plant(cfg_pl), setup.observer, setup.law, setup.reference.torque,
+                       setup.reference.piston_position, setup.u0, 20)
+    assert len(res.max_error_nm) == 20
+    assert res.max_error_nm[-1] < 0.5 * res.max_error_nm[0]
+    assert np.mean(res.rmse_nm[-3:]) < 0.5 * res.rmse_nm[0]
+    # the input stays inside the driver limits
+    assert res.u_final.min() >= 0.0 and res.u_final.max() <= 1200.0
+
+
+def test_literal_proposed_law_grows_the_error(cfg):
+    """The paper's §3.1 gains alone diverge on this benchmark (docs/results.md)."""
+    setup = build_method(cfg, "proposed-literal")
+    res = run_learning(make_plant(cfg), setup.observer, setup.law, setup.reference.torque,
+                       setup.reference.piston_position, setup.u0, 10)
+    assert max(res.max_error_nm[5:]) > 2 * res.max_error_nm[0]
+
+
+def test_same_seed_same_result_and_rho_reported(cfg):
+    runs = []
+    for _ in range(2):
+        setup = build_method(cfg, "proposed")
+        runs.append(run_learning(make_plant(cfg), setup.observer, setup.law, setup.reference.torque,
+                                 setup.reference.piston_position, setup.u0, 3, diagnose=setup.diagnose))
+    assert runs[0].max_error_nm == runs[1].max_error_nm
+    assert all("rho_max" in d and np.isfinite(d["rho_max"]) for d in runs[0].diagnostics)
+
+
+def test_compare_writes_the_report(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    rc = cli.main(["compare", "--iterations", "3", "--out", str(out), "--quiet", "--methods",
+                   "proposed,conventional,plead"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed"] == 0 and summary["iterations"] == 3 and summary["sigma_w"] == 1.0
+    for name in ("proposed", "conventional", "plead"):
+        m = summary["methods"][name]
+        assert len(m["rmse_nm"]) == 3 and len(m["max_error_nm"]) == 3
+        assert m["converged_max_error_nm"] == pytest.approx(np.mean(m["max_error_nm"]))
+        assert isinstance(m["monotonic"], bool) and m["input_roughness"] >= 0 and "gains" in m
+        assert (out / name / "metrics.csv").read_text().count("\n") == 4
+        assert (out / name / "trial_last.csv").read_text().splitlines()[0].startswith("t_s,current_ma")
+    for fig in ("fig_torque.png", "fig_piston.png", "fig_errors.png", "fig_inputs.png"):
+        assert (out / fig).stat().st_size > 1000
+    assert "[proposed]" in (out / "config.toml").read_text()
+    table = capsys.readouterr().out
+    assert "proposed" in table and "converged max" in table
+
+
+def test_bad_method_and_iterations_are_one_line_errors(tmp_path, capsys):
+    assert cli.main(["compare", "--methods", "proposed,nope", "--out", str(tmp_path), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "nope" in err and err.count("\n") == 1
+    assert cli.main(["learn", "--iterations", "0", "--out", str(tmp_path), "--quiet"]) == 1
+    assert "--iterations" in capsys.readouterr().err
