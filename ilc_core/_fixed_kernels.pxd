@@ -38,7 +38,7 @@ cdef struct QFlow:
 
 # Observer gain K(x1) on the float design's own grid (M nodes on [0, x1_max]),
 # one mantissa and one exponent per entry (K = mant / 2^expo [m/s per N m]):
-# the gain spans 25 decades, more than any single Q-format holds.
+# the gain spans 27 decades, more than any single Q-format holds.
 cdef struct QGain:
     const int32_t* mant     # (M, 2) row-major
     const int32_t* expo     # (M, 2) fraction bits
