@@ -413,3 +413,26 @@ def test_q_kernel_rejects_bad_shapes(reference, stored_trial):
     with pytest.raises(ValueError):
         fp.conventional_update(NOMINAL, t.current, t.torque_meas, t.x_hat[:, :1], reference.y_derivs(),
                                0.0, 0.0, 0.05, 50.0, TS)
+
+
+def test_learning_loop_q_follows_f64(model, reference, gains, trial):
+    """15 trials of plant -> observer -> proposed update with each kernel set:
+    the fixed-point loop stays on the float64 loop (no drift from rounding)."""
+    plant_mod = pytest.importorskip("firmware_sim.plant")
+    from firmware_sim.settings import PlantSettings
+    G = design_learning_gains(jacobian_bounds(model, desired_trajectory(model, reference).x, TS))
+    u0 = trial[0]
+    runs = {}
+    for k in ("f64", "q"):
+        plant = plant_mod.BenchmarkPlant(NOMINAL, PlantSettings(), Ts=TS, sigma_w=1.0, truncate_sigmas=3.0, seed=1)
+        law = ilc.ProposedLaw(NOMINAL, reference, TS, G, kernel=k)
+        obs = Observer(NOMINAL, gains, TS, kernel=k)
+        u, us, mx = u0.copy(), [], []
+        for _ in range(15):
+            rec = plant.run_trial(u)
+            mx.append(np.max(np.abs(reference.torque - rec.torque_true)))
+            u = law.update_arrays(u, rec.torque_meas, obs.run(u, rec.torque_meas))
+            us.append(u)
+        runs[k] = (np.array(us), np.array(mx))
+    assert np.max(np.abs(runs["q"][0] - runs["f64"][0])) <= 0.1
+    assert np.max(np.abs(runs["q"][1] - runs["f64"][1])) <= 0.01
