@@ -98,7 +98,7 @@ def _observer_setup():
 def observer_step_ns() -> dict:
     """ns per observer tick (default [observer]: 4 sub-steps) on one N = 400 trial of
     the benchmark plant under the default fill: `Observer.run` time / N, median
-    of 50 runs (f64) resp. 3 runs (oracle); also the median Python-level
+    of 50 runs (f64, q = fixed point) resp. 3 runs (oracle); also the median Python-level
     `Observer.step` call (f64_step_call, includes the call overhead)."""
     from ilc_core.observer import Observer
 
@@ -129,7 +129,7 @@ def observer_step_ns() -> dict:
 @benchmark("ilc_update_us")
 def ilc_update_us() -> dict:
     """us per learning update of one N = 400 trial (proposed law, §3.1 gains,
-    50 Hz Q-filter), including validation: median of 50 (f64) resp. 5 (oracle) calls;
+    50 Hz Q-filter), including validation: median of 50 (f64, q) resp. 5 (oracle) calls;
     also the conventional law's f64 update."""
     from ilc_core.gain_design import design_learning_gains, jacobian_bounds
     from ilc_core.ilc import ConventionalLaw, ProposedLaw
