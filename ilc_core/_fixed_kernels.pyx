@@ -457,6 +457,12 @@ cdef class QObserverKernel:
             q_observer_step(&self.tables.m, &self.K, &self.st, u, y)
         return (self.st.x1, self.st.x2)
 
+    def gain_times(self, int32_t x1, int32_t e):
+        """(K1 e, K2 e) in Q30 m/s at x1 (Q39) for the innovation e (Q16 N m)."""
+        cdef int32_t k1e, k2e
+        q_gain_times(&self.K, x1, e, &k1e, &k2e)
+        return (k1e, k2e)
+
     def step_n(self, int32_t u, int32_t y, Py_ssize_t n):
         """n steps with the same inputs (benchmarks: no Python per step)."""
         cdef Py_ssize_t i

@@ -436,3 +436,42 @@ def test_learning_loop_q_follows_f64(model, reference, gains, trial):
         runs[k] = (np.array(us), np.array(mx))
     assert np.max(np.abs(runs["q"][0] - runs["f64"][0])) <= 0.1
     assert np.max(np.abs(runs["q"][1] - runs["f64"][1])) <= 0.01
+
+
+@FAST
+@given(st.integers(-(2**24), 2**31 - 1), st.integers(MIN, MAX))
+def test_gain_product_bit_exact_vs_integer_oracle(gains, x1, e):
+    q = _qobs(gains)
+    want = ref.q_gain_times(q.mant.tolist(), q.expo.tolist(),
+                            *fp.coefficient((gains.points - 1) / gains.x1_max), x1, e)
+    assert q._k.gain_times(x1, e) == want
+
+
+def test_gain_product_vs_float_table(gains):
+    q = _qobs(gains)
+    e = 3.0                                          # N m
+    tol = 2 * 2.0**-30                               # two rounding steps of the Q30 rate
+    for x1 in np.linspace(0.0, gains.x1_max, 97):
+        k1e, k2e = q._k.gain_times(int(quantize(x1, "x1")), int(quantize(e, "h")))
+        K1, K2 = gains.gain(float(x1))
+        assert abs(k1e * 2.0**-30 - K1 * e) <= tol + 1e-7 * abs(K1 * e)
+        assert abs(k2e * 2.0**-30 - K2 * e) <= tol + 1e-7 * abs(K2 * e)
+
+
+def test_fixed_point_modules_stay_pure():
+    """The fixed-point layer loads no bus, clock or threads and does not print."""
+    import pathlib
+    import re
+    import subprocess
+    import sys
+
+    code = ("import sys, ilc_core.fixedpoint, ilc_core.tables, ilc_core.fixed_reference; "
+            "print(' '.join(m for m in ('can', 'cantools') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == ""
+    root = pathlib.Path(__file__).resolve().parents[1] / "ilc_core"
+    for name in ("fixedpoint.py", "tables.py", "fixed_reference.py", "_fixed.pyx", "_fixed.pxd",
+                 "_fixed_kernels.pyx", "_fixed_kernels.pxd"):
+        text = (root / name).read_text()
+        assert not re.search(r"^\s*(import|from)\s+(can|cantools|time|threading)\b", text, re.M), name
+        assert not re.search(r"^\s*print\(", text, re.M), name
