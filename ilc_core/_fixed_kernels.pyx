@@ -179,10 +179,11 @@ cdef void q_observer_run(const QModel* m, const QGain* K, QObsState* st,
 
 cdef inline void _biquad_pass(int32_t* w, Py_ssize_t L, const int32_t* c, bint backward) noexcept nogil:
     """Direct form I, in place, coefficients Q30 (b0 b1 b2 a1 a2), int64
-    accumulator: |acc| < (sum |coef|) 2^61 < 2^63 for a stable low-pass
-    (sum |b| <= 1, |a1| < 2, |a2| < 1).  History = first sample: the DF1
-    steady state, equal to filtfilt's lfilter_zi scaling for a unit-DC-gain
-    filter."""
+    accumulator with saturating adds: each product is exact (<= 2^62), but
+    near Nyquist sum |coef| reaches ~7, so five full-scale products could
+    pass 2^63; the saturating sum keeps the sign instead of wrapping.
+    History = first sample: the DF1 steady state, equal to filtfilt's
+    lfilter_zi scaling for a unit-DC-gain filter."""
     cdef Py_ssize_t i, idx
     cdef int32_t x0, x1h, x2h, y1h, y2h, yn
     cdef int64_t acc
@@ -191,8 +192,11 @@ cdef inline void _biquad_pass(int32_t* w, Py_ssize_t L, const int32_t* c, bint b
     for i in range(L):
         idx = L - 1 - i if backward else i
         x0 = w[idx]
-        acc = (<int64_t>c[0] * x0 + <int64_t>c[1] * x1h + <int64_t>c[2] * x2h
-               - <int64_t>c[3] * y1h - <int64_t>c[4] * y2h)
+        acc = <int64_t>c[0] * x0
+        acc = sat64_add(acc, <int64_t>c[1] * x1h)
+        acc = sat64_add(acc, <int64_t>c[2] * x2h)
+        acc = sat64_add(acc, -(<int64_t>c[3] * y1h))
+        acc = sat64_add(acc, -(<int64_t>c[4] * y2h))
         yn = sat32(rshift_round(acc, 30))
         x2h = x1h
         x1h = x0

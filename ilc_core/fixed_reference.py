@@ -231,7 +231,8 @@ def q_observer_step(tab, mant, expo, idx_scale, idx_q, hstep, x1_max, x2_max, su
 
 
 def q_filtfilt(x, coef) -> list[int]:
-    """Zero-phase DF1 biquad with odd extension (padlen 9), Q30 coefficients."""
+    """Zero-phase DF1 biquad with odd extension (padlen 9), Q30 coefficients,
+    int64 accumulation with saturating adds."""
     n, pad = len(x), 9
     x = [int(v) for v in x]
     ext = ([sat32(2 * x[0] - x[pad - i]) for i in range(pad)] + x
@@ -242,7 +243,10 @@ def q_filtfilt(x, coef) -> list[int]:
         x1h = x2h = y1h = y2h = seq[0]
         out = []
         for xn in seq:
-            yn = sat32(round_div(b0 * xn + b1 * x1h + b2 * x2h - a1 * y1h - a2 * y2h, 2**30))
+            acc = b0 * xn
+            for term in (b1 * x1h, b2 * x2h, -a1 * y1h, -a2 * y2h):
+                acc = sat64_add(acc, term)          # saturating, in this order
+            yn = sat32(round_div(acc, 2**30))
             x2h, x1h, y2h, y1h = x1h, xn, y1h, yn
             out.append(yn)
         return out

@@ -475,3 +475,40 @@ def test_fixed_point_modules_stay_pure():
         text = (root / name).read_text()
         assert not re.search(r"^\s*(import|from)\s+(can|cantools|time|threading)\b", text, re.M), name
         assert not re.search(r"^\s*print\(", text, re.M), name
+
+
+def _forward_overflows(x, coef):
+    """Intermediate |partial sum| >= 2^63 in the forward pass of filtfilt (exact ints)."""
+    n, pad = len(x), 9
+    seq = ([ref.sat32(2 * x[0] - x[pad - i]) for i in range(pad)] + list(x)
+           + [ref.sat32(2 * x[n - 1] - x[n - 2 - i]) for i in range(pad)])
+    b0, b1, b2, a1, a2 = coef
+    x1h = x2h = y1h = y2h = seq[0]
+    hits = 0
+    for xn in seq:
+        acc = 0
+        for t in (b0 * xn, b1 * x1h, b2 * x2h, -a1 * y1h, -a2 * y2h):
+            acc += t
+            hits += abs(acc) >= 2**63
+            acc = ref.sat(acc, 64)
+        yn = ref.sat32(ref.round_div(acc, 2**30))
+        x2h, x1h, y2h, y1h = x1h, xn, y1h, yn
+    return hits
+
+
+def test_qfilter_accumulator_saturates_near_nyquist():
+    """At 490 Hz sum |coef| ~ 6.7: full-scale inputs can pass 2^63 in a plain
+    int64 sum; the saturating sum matches the oracle bit for bit."""
+    import random
+
+    coef = fp.qfilter_coefficients(490.0, TS)
+    assert np.sum(np.abs(coef.astype(np.int64))) > 4 * 2**30
+    rnd = random.Random(1)
+    overflowing = 0
+    for _ in range(60):
+        xs = [rnd.choice([MAX, MIN]) for _ in range(30)]
+        out = np.empty(30, np.int32)
+        K.filtfilt(np.array(xs, np.int32), coef, np.empty(48, np.int32), out)
+        assert out.tolist() == ref.q_filtfilt(xs, coef.tolist())
+        overflowing += _forward_overflows(xs, coef.tolist()) > 0
+    assert overflowing > 0
