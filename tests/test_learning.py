@@ -20,13 +20,20 @@ def cfg():
     return load_config()
 
 
-@pytest.mark.parametrize("method", ["proposed", "plead"])
+# Faster gains than the defaults (which are slow on purpose, docs/results.md),
+# so that 20 trials show the error falling.
+FAST = {
+    "proposed": ("proposed", {"G0y_after": 0.2, "lead_s": 0.04, "update_cutoff_hz": 60.0}),
+    "plead": ("plead", {"L": 0.3, "cutoff_hz": 40.0}),
+}
+
+
+@pytest.mark.parametrize("method", sorted(FAST))
 def test_short_learning_run_reduces_the_error(cfg, method):
-    setup = build_method(cfg, method)
-    cfg_pl = cfg if method == "proposed" else cfg.with_values("plead", L=0.3, cutoff_hz=40.0)
-    if method == "plead":
-        setup = build_method(cfg_pl, method)
-    res = run_learning(make_plant(cfg_pl), setup.observer, setup.law, setup.reference.torque,
+    section, values = FAST[method]
+    cfg_fast = cfg.with_values(section, **values)
+    setup = build_method(cfg_fast, method)
+    res = run_learning(make_plant(cfg_fast), setup.observer, setup.law, setup.reference.torque,
                        setup.reference.piston_position, setup.u0, 20)
     assert len(res.max_error_nm) == 20
     assert res.max_error_nm[-1] < 0.5 * res.max_error_nm[0]
