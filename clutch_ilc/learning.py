@@ -76,6 +76,9 @@ class LearningResult:
             "input_roughness_initial": input_roughness(self.u_initial, self.t),
             "gains": self.law.get("gains", {}),
             "law": self.law,
+            # per-trial diagnostics of the law (rho of paper §3 for the proposed law)
+            "per_trial": {k: [d.get(k) for d in self.diagnostics]
+                          for k in sorted({k for d in self.diagnostics for k in d})},
         }
 
 

@@ -29,23 +29,26 @@ METHODS = ("proposed", "conventional", "plead", "proposed-literal")
 DEFAULT_COMPARE = ("proposed", "conventional", "plead", "proposed-literal")
 
 
-class UpdateQFiltered:
-    """u_{i+1} = clip(Q[law(u_i)]): a zero-phase low-pass on the whole update
-    (Bristow et al. 2006, the standard robustification of ILC)."""
+class ConfiguredLaw:
+    """A law as configured for a run: optionally a zero-phase low-pass on the
+    whole update, u_{i+1} = clip(Q[law(u_i)]) (Bristow et al. 2006, the
+    standard robustification of ILC), and the settings it was built from, so
+    `summary.json` records them ("gains")."""
 
-    def __init__(self, law, cutoff_hz: float, Ts: float):
-        self.law, self.cutoff_hz, self.Ts = law, float(cutoff_hz), float(Ts)
-        self.name = law.name
-        ilc.butter2(self.cutoff_hz, self.Ts)  # validates the cutoff
+    def __init__(self, law, name: str, settings: dict, Ts: float, update_cutoff_hz: float = 0.0):
+        self.law, self.name, self.settings, self.Ts = law, name, dict(settings), float(Ts)
+        self.update_cutoff_hz = float(update_cutoff_hz)
+        if self.update_cutoff_hz > 0:
+            ilc.butter2(self.update_cutoff_hz, self.Ts)  # validates the cutoff
 
     def update(self, trial) -> np.ndarray:
         u = self.law.update(trial)
-        return np.clip(ilc.qfilter(u, self.cutoff_hz, self.Ts), ilc.U_MIN, ilc.U_MAX)
+        if self.update_cutoff_hz > 0:
+            u = np.clip(ilc.qfilter(u, self.update_cutoff_hz, self.Ts), ilc.U_MIN, ilc.U_MAX)
+        return u
 
     def describe(self) -> dict:
-        d = dict(self.law.describe())
-        d["update_cutoff_hz"] = self.cutoff_hz
-        return d
+        return {"name": self.name, "gains": self.settings, "kernel_law": self.law.describe()}
 
 
 @dataclass
@@ -109,23 +112,23 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
         variant = "literal" if name == "proposed-literal" else s.variant
         if variant == "literal":
             gains = literal_gains(cfg, ref)
-        elif variant == "scheduled":
-            gains = scheduled_gains(s, ref)
+            settings = {"variant": "literal", **gains.describe(), "error_cutoff_hz": s.error_cutoff_hz}
+            update_cutoff = 0.0
         else:
-            raise ConfigError(f"[proposed] variant = {variant!r}: must be 'scheduled' or 'literal'")
-        law = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
-        if variant == "scheduled" and s.update_cutoff_hz > 0:
-            law = UpdateQFiltered(law, s.update_cutoff_hz, Ts)
+            gains = scheduled_gains(s, ref)
+            settings = {k: getattr(s, k) for k in s.__dataclass_fields__}
+            update_cutoff = s.update_cutoff_hz
+        inner = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        law = ConfiguredLaw(inner, name, settings, Ts, update_cutoff)
         diagnose = _rho_diagnostic(cfg, gains)
-        if name == "proposed-literal":
-            law.name = "proposed-literal"
     elif name == "conventional":
         s = cfg.conventional
-        law = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
-                                  ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
-        if s.update_cutoff_hz > 0:
-            law = UpdateQFiltered(law, s.update_cutoff_hz, Ts)
+        inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
+                                    ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        law = ConfiguredLaw(inner, name, {k: getattr(s, k) for k in s.__dataclass_fields__}, Ts,
+                            s.update_cutoff_hz)
     else:
         s = cfg.plead
-        law = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
+        inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
+        law = ConfiguredLaw(inner, name, {k: getattr(s, k) for k in s.__dataclass_fields__}, Ts)
     return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)
