@@ -20,3 +20,7 @@ class ShapeError(ClutchIlcError, ValueError):
 
 class DivergenceError(ClutchIlcError, ArithmeticError):
     """A numerical procedure left its valid range (e.g. a non-finite state)."""
+
+
+class OutputError(ClutchIlcError, OSError):
+    """A result file or folder cannot be written."""

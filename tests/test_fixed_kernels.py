@@ -25,7 +25,7 @@ from ilc_core.model import ClutchModel
 from ilc_core.observer import Observer, design_observer_gains
 from ilc_core.params import NOMINAL
 from ilc_core.reference import build_reference
-from ilc_core.tables import FORMATS, X1_STEP, build_model_tables, quantize, table_errors, to_physical
+from ilc_core.tables import X1_STEP, quantize, table_errors, to_physical
 from ilc_core.trajectory import desired_trajectory
 
 MAX, MIN = 2**31 - 1, -(2**31)

@@ -2,7 +2,6 @@
 or all of them on the same seed and noise, with the paper's figures."""
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import sys
@@ -11,17 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_core.errors import ClutchIlcError
+from ilc_core.errors import ConfigError, OutputError
 
 from ..config import load_config
 from ..factory import make_plant
 from ..learning import run_learning
 from ..methods import DEFAULT_COMPARE, METHODS, build_method
 from ..report import plot_all, write_method_files, write_summary
-
-
-class OutputError(ClutchIlcError, OSError):
-    """The output folder cannot be written."""
 
 
 def _common(p) -> None:
@@ -63,11 +58,11 @@ def _config(args):
     cfg = load_config(args.config)
     if args.seed is not None:
         if args.seed < 0:
-            raise ClutchIlcError(f"--seed {args.seed}: must be >= 0")
+            raise ConfigError(f"--seed {args.seed}: must be >= 0")
         cfg = cfg.with_values("noise", seed=args.seed)
     if args.iterations is not None:
         if args.iterations < 1:
-            raise ClutchIlcError(f"--iterations {args.iterations}: must be >= 1")
+            raise ConfigError(f"--iterations {args.iterations}: must be >= 1")
         cfg = cfg.with_values("learning", iterations=args.iterations)
     return cfg
 
@@ -149,7 +144,7 @@ def run_compare(args) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
-        raise ClutchIlcError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
+        raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
                              f"(known: {', '.join(METHODS)})")
     out = _prepare_out(args.out)
     summary = _run(cfg, methods, out, args)

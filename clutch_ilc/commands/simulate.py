@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_core.errors import ClutchIlcError
+from ilc_core.errors import OutputError
 from ilc_core.model import ClutchModel
 from ilc_core.reference import build_reference
 
@@ -22,10 +22,6 @@ from ..profiles import check_current, fill_profile, read_profile_csv
 
 CSV_HEADER = ("t_s,current_ma,torque_meas_nm,torque_true_nm,torque_ref_nm,"
               "piston_pos_m,piston_ref_m,chamber_pressure_pa,spool_pos_m")
-
-
-class OutputError(ClutchIlcError, OSError):
-    """An output file or directory cannot be written."""
 
 
 def add_subparser(sub) -> None:
