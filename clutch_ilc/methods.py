@@ -9,7 +9,7 @@ nothing else, kept runnable to show that it diverges on this benchmark.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np
@@ -33,7 +33,10 @@ class ConfiguredLaw:
     """A law as configured for a run: optionally a zero-phase low-pass on the
     whole update, u_{i+1} = clip(Q[law(u_i)]) (Bristow et al. 2006, the
     standard robustification of ILC), and the settings it was built from, so
-    `summary.json` records them ("gains")."""
+    `summary.json` records them ("gains").
+
+    The update filter runs in float64 whatever the law's kernel: it has no
+    fixed-point version yet (the error Q-filter inside the laws has one)."""
 
     def __init__(self, law, name: str, settings: dict, Ts: float, update_cutoff_hz: float = 0.0):
         self.law, self.name, self.settings, self.Ts = law, name, dict(settings), float(Ts)
@@ -116,7 +119,7 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
             update_cutoff = 0.0
         else:
             gains = scheduled_gains(s, ref)
-            settings = {k: getattr(s, k) for k in s.__dataclass_fields__}
+            settings = asdict(s)
             update_cutoff = s.update_cutoff_hz
         inner = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
         law = ConfiguredLaw(inner, name, settings, Ts, update_cutoff)
@@ -125,10 +128,9 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
         s = cfg.conventional
         inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
                                     ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
-        law = ConfiguredLaw(inner, name, {k: getattr(s, k) for k in s.__dataclass_fields__}, Ts,
-                            s.update_cutoff_hz)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz)
     else:
         s = cfg.plead
         inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
-        law = ConfiguredLaw(inner, name, {k: getattr(s, k) for k in s.__dataclass_fields__}, Ts)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts)
     return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)
