@@ -25,6 +25,8 @@ from .config import Config
 from .profiles import fill_profile
 
 METHODS = ("proposed", "conventional", "plead", "proposed-literal")
+#: Q-format of the solenoid current in the fixed-point kernels (docs/fixed_point.md §2)
+U_Q = 16
 #: the methods `compare` runs by default
 DEFAULT_COMPARE = ("proposed", "conventional", "plead", "proposed-literal")
 
@@ -35,11 +37,13 @@ class ConfiguredLaw:
     standard robustification of ILC), and the settings it was built from, so
     `summary.json` records them ("gains").
 
-    The update filter runs in float64 whatever the law's kernel: it has no
-    fixed-point version yet (the error Q-filter inside the laws has one)."""
+    With kernel="q" the update filter is the fixed-point zero-phase biquad
+    of `ilc_core.fixedpoint` on the current in Q16 mA (docs/fixed_point.md)."""
 
-    def __init__(self, law, name: str, settings: dict, Ts: float, update_cutoff_hz: float = 0.0):
+    def __init__(self, law, name: str, settings: dict, Ts: float, update_cutoff_hz: float = 0.0,
+                 kernel: str = "f64"):
         self.law, self.name, self.settings, self.Ts = law, name, dict(settings), float(Ts)
+        self.kernel = kernel
         self.update_cutoff_hz = float(update_cutoff_hz)
         if self.update_cutoff_hz > 0:
             ilc.butter2(self.update_cutoff_hz, self.Ts)  # validates the cutoff
@@ -47,7 +51,12 @@ class ConfiguredLaw:
     def update(self, trial) -> np.ndarray:
         u = self.law.update(trial)
         if self.update_cutoff_hz > 0:
-            u = np.clip(ilc.qfilter(u, self.update_cutoff_hz, self.Ts), ilc.U_MIN, ilc.U_MAX)
+            if self.kernel == "q":
+                from ilc_core import fixedpoint
+                u = fixedpoint.qfilter(u, self.update_cutoff_hz, self.Ts, q=U_Q)
+            else:
+                u = ilc.qfilter(u, self.update_cutoff_hz, self.Ts)
+            u = np.clip(u, ilc.U_MIN, ilc.U_MAX)
         return u
 
     def describe(self) -> dict:
@@ -122,13 +131,13 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
             settings = asdict(s)
             update_cutoff = s.update_cutoff_hz
         inner = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
-        law = ConfiguredLaw(inner, name, settings, Ts, update_cutoff)
+        law = ConfiguredLaw(inner, name, settings, Ts, update_cutoff, kernel)
         diagnose = _rho_diagnostic(cfg, gains)
     elif name == "conventional":
         s = cfg.conventional
         inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
                                     ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
-        law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
     else:
         s = cfg.plead
         inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))

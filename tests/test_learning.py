@@ -87,3 +87,16 @@ def test_bad_method_and_iterations_are_one_line_errors(tmp_path, capsys):
     assert "nope" in err and err.count("\n") == 1
     assert cli.main(["learn", "--iterations", "0", "--out", str(tmp_path), "--quiet"]) == 1
     assert "--iterations" in capsys.readouterr().err
+
+
+def test_fixed_point_controller_follows_the_float64_one(cfg):
+    """kernel="q" (observer, law and the update Q-filter in fixed point) stays
+    on the float64 learning trajectory over 10 trials of the default method."""
+    runs = {}
+    for kernel in ("f64", "q"):
+        setup = build_method(cfg, "proposed", kernel=kernel)
+        runs[kernel] = run_learning(make_plant(cfg), setup.observer, setup.law, setup.reference.torque,
+                                    setup.reference.piston_position, setup.u0, 10)
+    np.testing.assert_allclose(runs["q"].max_error_nm, runs["f64"].max_error_nm, atol=0.02)
+    np.testing.assert_allclose(runs["q"].u_final, runs["f64"].u_final, atol=0.05)
+    assert np.any(runs["q"].u_final != runs["f64"].u_final)  # it really ran in fixed point
