@@ -32,6 +32,7 @@ from ilc_core.errors import ConfigError
 from ilc_core.observer import ObserverSettings
 from ilc_core.params import ClutchParams
 from ilc_core.reference import ReferenceSettings
+from ilc_core.trajectory import SPOOL_TRAVEL
 
 from .learning_settings import ConventionalSettings, LearningSettings, PleadSettings, ProposedSettings
 
@@ -204,6 +205,30 @@ def _cross_checks(cfg: Config) -> None:
     ref = cfg.sections["reference"]
     if ref.t_c >= tr.T:
         raise ConfigError(f"[reference] t_c = {ref.t_c!r}: must be inside the trial (T = {tr.T!r} s)")
+    # every zero-phase filter cutoff must lie below the Nyquist frequency of the tick
+    nyquist = 0.5 / tr.Ts
+    for section, key, zero_means_off in (("proposed", "error_cutoff_hz", False),
+                                         ("proposed", "update_cutoff_hz", True),
+                                         ("conventional", "error_cutoff_hz", False),
+                                         ("conventional", "update_cutoff_hz", True),
+                                         ("plead", "cutoff_hz", False)):
+        value = getattr(cfg.sections[section], key)
+        if zero_means_off and value == 0:
+            continue
+        if not 0 < value < nyquist:
+            raise ConfigError(f"[{section}] {key} = {value!r}: must lie in (0, {nyquist:g}) Hz, "
+                              f"the Nyquist frequency of [trial] Ts = {tr.Ts!r}")
+    obs = cfg.sections["observer"]
+    x1_max = nom.x_pz0 + 10 * nom.sigma * nom.N_c
+    if obs.x1_initial > x1_max:
+        raise ConfigError(f"[observer] x1_initial = {obs.x1_initial!r}: must lie in [0, {x1_max:.4g}] m "
+                          f"(x_pz0 + 10 sigma N_c)")
+    if abs(obs.x2_initial) > SPOOL_TRAVEL:
+        raise ConfigError(f"[observer] x2_initial = {obs.x2_initial!r}: must lie in "
+                          f"[-{SPOOL_TRAVEL:g}, {SPOOL_TRAVEL:g}] m (valve travel)")
+    if cfg.sections["noise"].truncate_sigmas < 0.5:
+        raise ConfigError(f"[noise] truncate_sigmas = {cfg.sections['noise'].truncate_sigmas!r}: must be "
+                          f">= 0.5 (the noise is drawn by rejection; narrower windows reject nearly every draw)")
 
 
 def default_text() -> str:

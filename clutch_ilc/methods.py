@@ -115,6 +115,10 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
     P, Ts = cfg.nominal_params, cfg.trial.Ts
+    if not cfg.noise.sigma_w > 0:
+        raise ConfigError(f"[noise] sigma_w = {cfg.noise.sigma_w!r}: learning needs sigma_w > 0, the "
+                          f"observer's Kalman design uses R = sigma_w^2 (for a nearly noise-free plant "
+                          f"use a small value, e.g. 0.01)")
     ref = reference_of(cfg)
     observer = make_observer(P, ref, Ts, cfg.noise.sigma_w, cfg.observer, kernel=kernel)
     u0 = initial_input(cfg, ref)

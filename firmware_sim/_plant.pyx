@@ -201,6 +201,15 @@ cdef class CompiledPlant:
         plant_derivative(&self.pm, &v[0], current_ma, dX)
         return np.array([dX[j] for j in range(N_STATE)], dtype=np.float64)
 
+    def end_stops(self, state):
+        """The end-stop rule applied to `state` (shape (5,)), returned as a new
+        array; for tests, does not touch the plant's state."""
+        cdef double[::1] v = np.array(state, dtype=np.float64).ravel()
+        if v.shape[0] != N_STATE:
+            raise ValueError(f"plant state needs {N_STATE} values, got {v.shape[0]}")
+        plant_end_stops(&self.pm, &v[0])
+        return np.asarray(v)
+
     def run(self, const double[::1] current, const double[::1] noise,
             double[::1] torque_meas, double[::1] torque_true, double[::1] piston_pos,
             double[::1] chamber_pressure, double[::1] spool_pos):

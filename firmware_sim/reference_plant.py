@@ -85,6 +85,12 @@ class ReferencePlant:
             (float(self.model.torque(x_p)) - tau) / s.tau_sens,
         ])
 
+    def end_stops(self, state) -> np.ndarray:
+        """The end-stop rule applied to a copy of `state` (5,); for tests."""
+        X = np.array(state, dtype=float).ravel()
+        self._end_stops(X)
+        return X
+
     def _end_stops(self, X: np.ndarray) -> None:
         x_max = self.s.x_s_max
         if X[1] >= x_max:

@@ -46,9 +46,11 @@ cdef inline double _a(const ClutchModel* m, double x1) noexcept nogil:
 
 
 cdef double contact_force(const ClutchModel* m, double x1) noexcept nogil:
-    # bracket exp(-a^2) - sqrt(pi) a erfc(a); for a > 0 both terms are
-    # ~exp(-a^2) and their difference ~exp(-a^2)/(2a^2): the cancellation
-    # costs log10(2 a^2) digits (< 3 before exp underflows), acceptable here.
+    # bracket exp(-a^2) - sqrt(pi) a erfc(a), computed directly: libm has no
+    # erfcx, which SPEC §2 suggests.  For a > 0 both terms are ~exp(-a^2) and
+    # their difference ~exp(-a^2)/(2a^2): the cancellation costs log10(2 a^2)
+    # digits (< 3 before exp underflows); the erfcx form of the NumPy oracle
+    # agrees to 6e-11 relative over 0..2 mm (tests/test_model.py: 1e-9).
     cdef double a = _a(m, x1)
     cdef double bracket = exp(-a * a) - SQRT_PI * a * erfc(a)
     if bracket < 0.0:

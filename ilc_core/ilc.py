@@ -109,9 +109,10 @@ class ConventionalSettings:
 class PleadSettings:
     """u_{i+1}(t) = Q[u_i(t) + L e_i(t + d)]: L [mA/(N m)], lead d [ticks], Q cutoff [Hz]."""
 
-    L: float = 0.5
-    lead: int = 5
-    cutoff_hz: float = 50.0
+    # the settings of issue 4 (same defaults as the [plead] config section)
+    L: float = 0.1
+    lead: int = 20
+    cutoff_hz: float = 10.0
 
 
 # ---------------------------------------------------------------------------

@@ -21,6 +21,13 @@ BAD_CONFIGS = [
     ("[trial]\nTs = 3e-3\n", "whole multiple of Ts"),
     ("[nominal]\nsigma = nan\n", "sigma"),
     ("not toml at all = = =\n", "not valid TOML"),
+    ("[plead]\ncutoff_hz = 600.0\n", "[plead] cutoff_hz"),
+    ("[proposed]\nupdate_cutoff_hz = 600.0\n", "[proposed] update_cutoff_hz"),
+    ("[trial]\nTs = 1e-2\nT = 0.4\n", "[proposed] error_cutoff_hz"),
+    ("[observer]\nx1_initial = 1.0\n", "[observer] x1_initial"),
+    ("[observer]\nx2_initial = -1e-3\n", "[observer] x2_initial"),
+    ("[noise]\ntruncate_sigmas = 1e-7\n", "[noise] truncate_sigmas"),
+    ("[proposed]\nvariant = \"fast\"\n", "[proposed] variant"),
 ]
 
 

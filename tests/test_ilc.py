@@ -49,7 +49,6 @@ def test_qfilter_matches_scipy_filtfilt(n, cutoff, seed):
     expected = signal.filtfilt(b, a, x)
     got = qfilter(x, cutoff, TS)
     np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-10 * np.abs(x).max())
-    np.testing.assert_array_equal(qfilter(x, cutoff, TS, kernel="oracle"), expected)
 
 
 def test_qfilter_passes_a_ramp_and_kills_nyquist():

@@ -42,6 +42,23 @@ def test_short_learning_run_reduces_the_error(cfg, method):
     assert res.u_final.min() >= 0.0 and res.u_final.max() <= 1200.0
 
 
+def test_default_proposed_law_learns_on_the_benchmark(cfg):
+    """The shipped defaults are slow on purpose (docs/results.md): 20 trials
+    already take a quarter off the max error, and every trial after the first
+    has a finite rho diagnostic."""
+    setup = build_method(cfg, "proposed")
+    res = run_learning(make_plant(cfg), setup.observer, setup.law, setup.reference.torque,
+                       setup.reference.piston_position, setup.u0, 20, diagnose=setup.diagnose)
+    assert res.max_error_nm[-1] < 0.75 * res.max_error_nm[0]
+    assert np.all(np.diff(res.rmse_nm[1:]) < 0.05 * np.array(res.rmse_nm[1:-1]))  # no rise > 5 %
+
+
+def test_sigma_w_zero_is_refused_for_learning_naming_the_key(cfg):
+    from ilc_core.errors import ConfigError
+    with pytest.raises(ConfigError, match=r"\[noise\] sigma_w"):
+        build_method(cfg.with_values("noise", sigma_w=0.0), "proposed")
+
+
 def test_literal_proposed_law_grows_the_error(cfg):
     """The paper's §3.1 gains alone diverge on this benchmark (docs/results.md)."""
     setup = build_method(cfg, "proposed-literal")
@@ -62,17 +79,19 @@ def test_same_seed_same_result_and_rho_reported(cfg):
 
 def test_compare_writes_the_report(tmp_path, capsys):
     out = tmp_path / "cmp"
-    rc = cli.main(["compare", "--iterations", "3", "--out", str(out), "--quiet", "--methods",
+    rc = cli.main(["compare", "--iterations", "12", "--out", str(out), "--quiet", "--methods",
                    "proposed,conventional,plead"])
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["seed"] == 0 and summary["iterations"] == 3 and summary["sigma_w"] == 1.0
+    assert summary["seed"] == 0 and summary["iterations"] == 12 and summary["sigma_w"] == 1.0
     for name in ("proposed", "conventional", "plead"):
         m = summary["methods"][name]
-        assert len(m["rmse_nm"]) == 3 and len(m["max_error_nm"]) == 3
-        assert m["converged_max_error_nm"] == pytest.approx(np.mean(m["max_error_nm"]))
+        assert len(m["rmse_nm"]) == 12 and len(m["max_error_nm"]) == 12
+        # converged = mean of the last 10 of the trials, not of all of them
+        assert m["converged_max_error_nm"] == pytest.approx(np.mean(m["max_error_nm"][-10:]))
+        assert m["converged_max_error_nm"] != pytest.approx(np.mean(m["max_error_nm"]))
         assert isinstance(m["monotonic"], bool) and m["input_roughness"] >= 0 and "gains" in m
-        assert (out / name / "metrics.csv").read_text().count("\n") == 4
+        assert (out / name / "metrics.csv").read_text().count("\n") == 13
         assert (out / name / "trial_last.csv").read_text().splitlines()[0].startswith("t_s,current_ma")
     for fig in ("fig_torque.png", "fig_piston.png", "fig_errors.png", "fig_inputs.png"):
         assert (out / fig).stat().st_size > 1000

@@ -11,11 +11,6 @@ from ilc_core.model import ClutchModel
 MODEL = ClutchModel(NOMINAL)
 
 
-def sig4(a, b):
-    """True when a and b agree to 4 significant digits."""
-    return abs(a - b) <= 0.5e-4 * abs(b) * 10 ** (1 - 0) or math.isclose(a, b, rel_tol=5e-5)
-
-
 @pytest.mark.parametrize("name, x1, expected", [
     ("torque", 0.0, 1.2021),
     ("torque", 1.456e-3, 13.679),

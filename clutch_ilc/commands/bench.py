@@ -21,10 +21,10 @@ def _table(results: dict[str, dict]) -> str:
     for key, values in results.items():
         lines.append(key)
         for variant, value in values.items():
-            lines.append(f"  {variant:<12} {value:>14,.0f}" if isinstance(value, (int, float))
-                         else f"  {variant:<12} {value!s:>14}")
+            lines.append(f"  {variant:<18} {value:>14,.0f}" if isinstance(value, (int, float))
+                         else f"  {variant:<18} {value!s:>14}")
         if {"compiled", "oracle"} <= values.keys() and values["compiled"] > 0:
-            lines.append(f"  {'oracle/compiled':<12} {values['oracle'] / values['compiled']:>11,.0f} x")
+            lines.append(f"  {'oracle/compiled':<18} {values['oracle'] / values['compiled']:>11,.0f} x")
     return "\n".join(lines)
 
 

@@ -21,9 +21,11 @@ from ..config import load_config
 def add_subparser(sub) -> None:
     p = sub.add_parser(
         "gains", help="print the §3.1 learning gains and rho along the reference",
-        description="Design the proposed law's default gains (paper §3.1) from the sup-norms "
+        description="Design the proposed law's literal gains (paper §3.1) from the sup-norms "
                     "of the nominal model's Jacobians along the reference trajectory and "
-                    "report the convergence factor rho(t) of paper §3 along it.",
+                    "report the convergence factor rho(t) of paper §3 along it; then rho and "
+                    "the §3.1 violations of the gains the configuration actually uses "
+                    "([proposed] variant, docs/results.md).",
     )
     p.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -39,7 +41,15 @@ def compute(cfg) -> dict:
     bounds = jacobian_bounds(model, desired.x, tr.Ts, tr.T)
     gains = design_learning_gains(bounds)
     rho = convergence_factor(bounds, gains)
+    configured = {"variant": cfg.proposed.variant}
+    if cfg.proposed.variant == "scheduled":
+        from ..methods import scheduled_gains
+        used = scheduled_gains(cfg.proposed, ref)
+        configured.update(rho=convergence_factor(bounds, used).summary(), violations=check_gains(bounds, used))
+    else:
+        configured.update(rho=rho.summary(), violations=check_gains(bounds, gains))
     return {
+        "configured": configured,
         "gains": {k: float(v) for k, v in gains.describe().items()},
         "units": {"G0y": "mA/(N m)", "G1y": "mA/(N m/s)", "G2y": "mA/(N m/s^2)",
                   "G0x": "mA/m", "G1x": "mA/(m/s)", "G2x": "mA/(m/s^2)"},
@@ -69,4 +79,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {line}")
     else:
         print("No §3.1 bound violated; rho < 1 along the trajectory.")
+    c = result["configured"]
+    r = c["rho"]
+    print(f"Gains the configuration uses ([proposed] variant = {c['variant']}): rho max {r['rho_max']:.4g}, "
+          f"mean {r['rho_mean']:.4g}")
+    for line in c["violations"]:
+        print(f"  {line}")
+    if c["violations"]:
+        print("  (no rho < 1 guarantee from paper §3 for these gains; see docs/results.md)")
     return 0

@@ -135,7 +135,8 @@ def run_learn(args) -> int:
     out = _prepare_out(args.out)
     summary = _run(cfg, [args.method], out, args)
     print(format_table(summary))
-    print(f"wrote {out}/summary.json, config.toml, {args.method}/ and figures")
+    figs = "" if args.no_plots else " and fig_*.png"
+    print(f"wrote {out}/summary.json, config.toml, run.json, {args.method}/{figs}")
     return 0
 
 
@@ -150,5 +151,6 @@ def run_compare(args) -> int:
     summary = _run(cfg, methods, out, args)
     print(f"seed {summary['seed']}, {summary['iterations']} trials, sigma_w {summary['sigma_w']} N m")
     print(format_table(summary))
-    print(f"wrote {out}/summary.json, config.toml, run.json, per-method folders and fig_*.png")
+    figs = "" if args.no_plots else " and fig_*.png"
+    print(f"wrote {out}/summary.json, config.toml, run.json, per-method folders{figs}")
     return 0
