@@ -24,8 +24,8 @@ class ProposedSettings:
     variant = "scheduled" (default, docs/results.md): torque terms on the
     whole trial, G0y = G0y_after after contact and G0y_after x
     before_contact_scale before (blended over contact_blend_s), G1y = G0y x
-    lead_s (the derivative term acts as a phase lead of lead_s), the state
-    terms G0x, G1x, G2x as given, and a zero-phase Q-filter on the update at
+    lead_s (the derivative term acts as a phase lead of lead_s), G2y and the
+    state terms G0x, G1x, G2x as given (constant over the trial), and a zero-phase Q-filter on the update at
     update_cutoff_hz (0: none).
     """
 
@@ -34,6 +34,7 @@ class ProposedSettings:
     lead_s: float = 0.08             # G1y / G0y [s]
     before_contact_scale: float = 0.6
     contact_blend_s: float = 0.005
+    G2y: float = 0.0                 # [mA/(N m/s^2)], the second derivative of the torque error
     G0x: float = 0.0                 # [mA/m]
     G1x: float = 0.0                 # [mA/(m/s)]
     G2x: float = 0.0                 # [mA/(m/s^2)]

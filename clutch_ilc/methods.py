@@ -96,7 +96,7 @@ def scheduled_gains(s, reference: Reference) -> ilc.ProposedGains:
     after = 1.0 / (1.0 + np.exp(-(reference.t - t_c) / s.contact_blend_s))
     w = s.before_contact_scale + (1.0 - s.before_contact_scale) * after
     G0y = s.G0y_after * w
-    return ilc.ProposedGains(G0y=G0y, G1y=G0y * s.lead_s, G0x=s.G0x, G1x=s.G1x, G2x=s.G2x)
+    return ilc.ProposedGains(G0y=G0y, G1y=G0y * s.lead_s, G2y=s.G2y, G0x=s.G0x, G1x=s.G1x, G2x=s.G2x)
 
 
 def _rho_diagnostic(cfg: Config, gains: ilc.ProposedGains):

@@ -26,7 +26,8 @@ def _common(p) -> None:
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration")
     p.add_argument("--kernel", choices=("f64", "q"), default="f64",
-                   help="controller kernels: float64 (default) or fixed point")
+                   help="controller kernels: float64 (default) or fixed point (observer, proposed "
+                        "and conventional laws; plead has no fixed-point version and stays float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
