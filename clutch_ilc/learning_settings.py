@@ -9,7 +9,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class LearningSettings:
     iterations: int = 300          # trials per method
-    fast_fill_ma: float = 400.0    # initial input u_0 = clutch_ilc.profiles.fill_profile(...)
+    fast_fill_ma: float = 400.0    # initial input u_0 = clutch_ilc.profiles.configured_fill_profile
     fast_fill_s: float = 0.020
     hold_ma: float = 185.0
     ramp_rate_ma_s: float = 1400.0

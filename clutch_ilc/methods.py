@@ -22,7 +22,7 @@ from ilc_core.reference import Reference, build_reference
 from ilc_core.trajectory import desired_trajectory
 
 from .config import Config
-from .profiles import fill_profile
+from .profiles import configured_fill_profile
 
 METHODS = ("proposed", "conventional", "plead", "proposed-literal")
 #: Q-format of the solenoid current in the fixed-point kernels (docs/fixed_point.md §2)
@@ -78,9 +78,8 @@ def reference_of(cfg: Config) -> Reference:
 
 
 def initial_input(cfg: Config, reference: Reference) -> np.ndarray:
-    s = cfg.learning
-    return fill_profile(reference.t, fast_fill_ma=s.fast_fill_ma, fast_fill_s=s.fast_fill_s,
-                        hold_ma=s.hold_ma, ramp_start_s=cfg.reference.t_c, ramp_rate_ma_s=s.ramp_rate_ma_s)
+    """u_0 (N,) [mA]: the configured fill profile."""
+    return configured_fill_profile(cfg, reference.t)
 
 
 def literal_gains(cfg: Config, reference: Reference) -> ilc.ProposedGains:

@@ -55,6 +55,15 @@ def fill_profile(t, *, fast_fill_ma: float = 400.0, fast_fill_s: float = 0.020,
     return np.clip(current, CURRENT_MIN_MA, CURRENT_MAX_MA)
 
 
+def configured_fill_profile(cfg, t) -> np.ndarray:
+    """`fill_profile` with the numbers of the config's [learning] section and
+    the ramp starting at [reference] t_c: the initial input u_0 of the
+    learning loop and the `simulate --profile fill` profile.  t shape (N,) [s]."""
+    s = cfg.learning
+    return fill_profile(t, fast_fill_ma=s.fast_fill_ma, fast_fill_s=s.fast_fill_s, hold_ma=s.hold_ma,
+                        ramp_start_s=cfg.reference.t_c, ramp_rate_ma_s=s.ramp_rate_ma_s)
+
+
 def check_current(current: np.ndarray, source: str) -> np.ndarray:
     """Refuse a current profile that is not finite or leaves 0..1200 mA.
 

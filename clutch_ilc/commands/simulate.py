@@ -18,7 +18,7 @@ from ilc_core.reference import build_reference
 
 from ..config import load_config
 from ..factory import make_plant
-from ..profiles import check_current, fill_profile, read_profile_csv
+from ..profiles import check_current, configured_fill_profile, read_profile_csv
 
 CSV_HEADER = ("t_s,current_ma,torque_meas_nm,torque_true_nm,torque_ref_nm,"
               "piston_pos_m,piston_ref_m,chamber_pressure_pa,spool_pos_m")
@@ -48,13 +48,13 @@ def add_subparser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _current_profile(args, n_ticks: int, Ts: float) -> tuple[np.ndarray, str]:
+def _current_profile(args, cfg, n_ticks: int, Ts: float) -> tuple[np.ndarray, str]:
     t = np.arange(n_ticks) * Ts
     if args.current is not None:
         current = check_current(np.full(n_ticks, args.current), f"--current {args.current:g}")
         return current, f"constant {args.current:g} mA"
     if args.profile is None or args.profile == "fill":
-        return fill_profile(t), "fill profile"
+        return configured_fill_profile(cfg, t), "fill profile ([learning] settings)"
     return read_profile_csv(args.profile, n_ticks), f"profile {args.profile}"
 
 
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         cfg = cfg.with_values("noise", seed=args.seed)
     n_ticks, Ts = cfg.trial.n_ticks, cfg.trial.Ts
-    current, what = _current_profile(args, n_ticks, Ts)
+    current, what = _current_profile(args, cfg, n_ticks, Ts)
     plant = make_plant(cfg, kernel=args.kernel)
     rec = plant.run_trial(current)
     ref = build_reference(ClutchModel(cfg.nominal_params), n_ticks, Ts, cfg.reference)
