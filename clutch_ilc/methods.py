@@ -109,17 +109,26 @@ def _rho_diagnostic(cfg: Config, gains: ilc.ProposedGains):
     return diagnose
 
 
-def build_method(cfg: Config, name: str, *, kernel: str = "f64") -> MethodSetup:
-    """Law, observer, reference and initial input of one method."""
-    if name not in METHODS:
-        raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
-    P, Ts = cfg.nominal_params, cfg.trial.Ts
+def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object]:
+    """The reference and the observer, the same for every method of a run
+    (the observer's gain design is the costly part; `Observer.run` starts
+    each trial from its initial estimate, so one observer serves all)."""
     if not cfg.noise.sigma_w > 0:
         raise ConfigError(f"[noise] sigma_w = {cfg.noise.sigma_w!r}: learning needs sigma_w > 0, the "
                           f"observer's Kalman design uses R = sigma_w^2 (for a nearly noise-free plant "
                           f"use a small value, e.g. 0.01)")
     ref = reference_of(cfg)
-    observer = make_observer(P, ref, Ts, cfg.noise.sigma_w, cfg.observer, kernel=kernel)
+    return ref, make_observer(cfg.nominal_params, ref, cfg.trial.Ts, cfg.noise.sigma_w, cfg.observer,
+                              kernel=kernel)
+
+
+def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
+    """Law, observer, reference and initial input of one method; `shared` is
+    the (reference, observer) pair of `shared_setup` when several methods run."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
+    P, Ts = cfg.nominal_params, cfg.trial.Ts
+    ref, observer = shared if shared is not None else shared_setup(cfg, kernel=kernel)
     u0 = initial_input(cfg, ref)
     diagnose = None
     if name in ("proposed", "proposed-literal"):

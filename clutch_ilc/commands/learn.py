@@ -15,7 +15,7 @@ from ilc_core.errors import ConfigError, OutputError
 from ..config import load_config
 from ..factory import make_plant
 from ..learning import run_learning
-from ..methods import DEFAULT_COMPARE, METHODS, build_method
+from ..methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
 from ..report import plot_all, write_method_files, write_summary
 
 
@@ -84,8 +84,9 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
     setups = {}
     n = cfg.learning.iterations
     started = time.perf_counter()
+    shared = shared_setup(cfg, kernel=args.kernel)
     for name in methods:
-        setup = build_method(cfg, name, kernel=args.kernel)
+        setup = build_method(cfg, name, kernel=args.kernel, shared=shared)
         setups[name] = setup
         plant = make_plant(cfg)  # a fresh plant per method: the same seed, the same noise sequence
         bar = None
