@@ -12,9 +12,11 @@ the plant integrates the tick with that current held.  The measurement is
 y_k = tau_sens(t_k) + w_k, w_k Gaussian with std sigma_w truncated at
 +-truncate_sigmas sigma_w (by redrawing).
 
-Noise: one `numpy.random.Generator` per plant, seeded once.  `reset()` starts a
-trial and draws the whole trial's noise in one vectorised call, so a run of
-trials is reproducible for a seed and successive trials see different noise.
+Noise (SPEC §3): trial i (1-based, the number `TCU_TrialCtrl` carries) draws
+from its own generator `numpy.random.default_rng([seed, i])`, the whole
+trial's noise in one vectorised call at its start.  So a run is reproducible
+for a seed, any trial can be replayed alone (`reset(trial=i)`), and an ECU in
+another process or a resumed run draws the same noise.
 """
 from __future__ import annotations
 
@@ -118,7 +120,7 @@ class BenchmarkPlant:
     truncate_sigmas : float
         Truncation of the noise at +- this many sigma_w, > 0.
     seed : int
-        Seed of the noise generator (`numpy.random.default_rng(seed)`).
+        Seed of the run's noise: trial i draws from `default_rng([seed, i])`.
     kernel : "compiled" | "oracle"
         Which engine integrates; both give the same result to ~1e-9.
     n_ticks : int
@@ -155,25 +157,31 @@ class BenchmarkPlant:
         self.seed = seed
         self.kernel = kernel
         self.n_ticks = n_ticks
-        self._rng = np.random.default_rng(seed)
+        self._rng = None
         engine_cls = _plant.CompiledPlant if kernel == "compiled" else ReferencePlant
         self._engine = engine_cls(self.params, settings, self.Ts)
         self._tick = 0
         self._noise = np.zeros(0)
-        self.trial_index = -1
+        #: 1-based number of the present trial (0 before the first `reset`)
+        self.trial = 0
         self.reset()
 
     # ---- trial life cycle ----
-    def reset(self, n_ticks: int | None = None) -> None:
-        """Start a new trial: initial state (SPEC §3), tick 0, and the noise of
-        its `n_ticks` ticks (default `self.n_ticks`) drawn in one call."""
+    def reset(self, n_ticks: int | None = None, *, trial: int | None = None) -> None:
+        """Start trial `trial` (1-based; default: the next one): initial state
+        (SPEC §3), tick 0, and the noise of its `n_ticks` ticks (default
+        `self.n_ticks`) drawn in one call from `default_rng([seed, trial])`."""
         n = self.n_ticks if n_ticks is None else n_ticks
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ShapeError(f"n_ticks = {n!r}: must be an integer >= 1")
+        i = self.trial + 1 if trial is None else trial
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 1:
+            raise ShapeError(f"trial = {i!r}: must be an integer >= 1")
         self._engine.reset_state()
         self._tick = 0
+        self.trial = int(i)
+        self._rng = np.random.default_rng([self.seed, self.trial])
         self._noise = self._draw_noise(int(n))
-        self.trial_index += 1
 
     def _draw_noise(self, n: int) -> np.ndarray:
         return truncated_gaussian(self._rng, self.sigma_w, self.truncate_sigmas, n)

@@ -171,6 +171,44 @@ def test_same_seed_same_trials_other_seed_differs():
     np.testing.assert_array_equal(a1.torque_true, a2.torque_true)  # noise touches only y
 
 
+def spec_noise(seed: int, trial: int, n: int, sigma_w: float) -> np.ndarray:
+    """SPEC §3's procedure written out again: default_rng([seed, i]), one draw,
+    then one redraw call per pass for the entries beyond 3, in index order."""
+    rng = np.random.default_rng([seed, trial])
+    w = rng.standard_normal(n)
+    while True:
+        idx = [k for k in range(n) if abs(w[k]) > 3.0]
+        if not idx:
+            return sigma_w * w
+        for k, v in zip(idx, rng.standard_normal(len(idx))):
+            w[k] = v
+
+
+def test_trial_i_draws_its_noise_from_its_own_generator():
+    plant = make(sigma_w=1.5, seed=7)
+    u = np.full(N, 185.0)
+    for i in (1, 2, 3):
+        plant.run_trial(u)
+        assert plant.trial == i
+        np.testing.assert_array_equal(plant.noise[:N], spec_noise(7, i, N, 1.5))
+
+
+def test_a_trial_replayed_alone_is_the_same_trial():
+    u = fill_profile(T)
+    run = make(seed=4)
+    records = [run.run_trial(u) for _ in range(5)]
+    alone = make(seed=4)
+    alone.reset(N, trial=5)
+    rec5 = alone.run_trial(u)
+    np.testing.assert_array_equal(rec5.torque_meas, records[4].torque_meas)
+    assert not np.array_equal(rec5.torque_meas, records[3].torque_meas)
+
+
+def test_reset_refuses_a_trial_number_below_one():
+    with pytest.raises(ShapeError):
+        make().reset(N, trial=0)
+
+
 def test_noise_is_truncated_at_three_sigma_with_std_near_sigma():
     sigma_w = 1.0
     noisy, clean = make(sigma_w=sigma_w, seed=3), make(sigma_w=0.0, seed=3)
