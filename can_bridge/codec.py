@@ -35,8 +35,6 @@ from can_bridge.e2e import data_id_crc
 from can_bridge.errors import DbcError, EncodeError
 from can_bridge.paths import DBC_PATH
 
-COUNTER_MODULUS = 16
-
 #: Every `Decoded.status`, in the order the checks run (the first failure wins).
 STATUSES = (
     "ok",
@@ -125,7 +123,8 @@ class _Signal:
 
     __slots__ = ("name", "message", "start", "length", "mask", "signed", "sign_bit",
                  "scale", "offset", "integer", "raw_min", "raw_max", "minimum", "maximum",
-                 "tolerance", "unit", "choices", "names", "is_tick", "range_text")
+                 "tolerance", "low", "high", "unit", "choices", "names", "is_tick", "scaled",
+                 "range_text", "decode_row")
 
     def __init__(self, message_name: str, signal):
         self.name = signal.name
@@ -158,6 +157,8 @@ class _Signal:
         # a physical value this close beyond a limit is the limit (float noise,
         # e.g. 4095 * 5e-7 vs 0.0020475): a millionth of one raw step
         self.tolerance = 1e-6 * abs(scale)
+        self.low = self.minimum - self.tolerance
+        self.high = self.maximum + self.tolerance
         self.unit = signal.unit or ""
         self.choices: dict[str, int] = {}
         self.names: dict[int, str] = {}
@@ -166,6 +167,14 @@ class _Signal:
                 self.names[int(raw)] = str(label)
                 self.choices[str(label)] = int(raw)
         self.is_tick = self.name.endswith("_Tick")
+        self.scaled = not (self.is_tick or self.integer)
+        if self.is_tick and (self.signed or not self.integer or self.raw_min != 0):
+            raise DbcError(f"{message_name}.{signal.name}: a *_Tick signal must be unsigned, "
+                           "factor 1, offset 0, minimum 0")
+        # what decode needs, as one tuple: unpacked in its loop without attribute look-ups
+        self.decode_row = (self.name, self.start, self.mask, self.sign_bit if self.signed else 0,
+                           self.mask + 1, self.raw_min, self.raw_max, self.names or None,
+                           self.integer, self.scale, self.offset)
         unit = f" {self.unit}" if self.unit else ""
         if self.integer:
             self.range_text = f"{self.raw_min}..{self.raw_max}{unit}"
@@ -178,6 +187,24 @@ class _Signal:
 
     def to_raw(self, value) -> int:
         """Raw (unsigned, masked) bits of the physical `value`; raises EncodeError."""
+        # the two cases a node sends every tick first: a float on a scaled
+        # signal, an int on a tick or plain integer signal
+        kind = type(value)
+        if kind is float and self.scaled:
+            if self.low <= value <= self.high:
+                raw = math.floor((value - self.offset) / self.scale + 0.5)
+                if raw < self.raw_min:
+                    raw = self.raw_min
+                elif raw > self.raw_max:
+                    raw = self.raw_max
+                return raw & self.mask
+        elif kind is int and (self.is_tick or self.integer) and self.raw_min <= value and \
+                (self.is_tick or value <= self.raw_max):
+            return value & self.mask
+        return self._to_raw_checked(value)
+
+    def _to_raw_checked(self, value) -> int:
+        """`to_raw` for every other type and value: converts, or names the problem."""
         if self.choices and type(value) is str:
             raw = self.choices.get(value)
             if raw is None:
@@ -205,7 +232,7 @@ class _Signal:
             if raw < self.raw_min or raw > self.raw_max:
                 raise self._fail(value, f"outside {self.range_text}")
         else:
-            if not (self.minimum - self.tolerance <= value <= self.maximum + self.tolerance):
+            if not (self.low <= value <= self.high):
                 # also catches NaN, which fails every comparison
                 raise self._fail(value, f"outside {self.range_text}")
             raw = math.floor((value - self.offset) / self.scale + 0.5)
@@ -215,23 +242,11 @@ class _Signal:
                 raw = self.raw_max
         return raw & self.mask
 
-    # ---- decode side ----
-    def physical(self, raw: int):
-        """Physical value of the unsigned `raw` bits, and whether it is in range."""
-        if self.signed and raw & self.sign_bit:
-            raw -= self.mask + 1
-        in_range = self.raw_min <= raw <= self.raw_max
-        if self.names:
-            return self.names.get(raw, raw), in_range
-        if self.integer:
-            return raw, in_range
-        return raw * self.scale + self.offset, in_range
-
 
 class _Message:
     """Precomputed layout of one DBC message and its E2E settings."""
 
-    __slots__ = ("name", "frame_id", "length", "signals", "value_signals", "by_name",
+    __slots__ = ("name", "frame_id", "length", "signals", "value_signals", "by_name", "decode_table",
                  "data_id", "crc_signal", "counter_signal", "crc_byte", "crc_start",
                  "tick_modulus", "cycle_time_ms", "senders")
 
@@ -255,6 +270,7 @@ class _Message:
                                "signals are supported")
         self.signals = tuple(_Signal(self.name, s) for s in message.signals)
         self.by_name = {s.name: s for s in self.signals}
+        self.decode_table = tuple(s.decode_row for s in self.signals)
         attributes = message.dbc.attributes if message.dbc is not None else {}
         cycle = attributes.get("GenMsgCycleTime")
         self.cycle_time_ms = int(cycle.value) if cycle is not None else int(message.cycle_time or 0)
@@ -509,11 +525,19 @@ class Codec:
         packed = int.from_bytes(data, "little")
         values = {}
         bad = ()
-        for s in plan.signals:
-            value, in_range = s.physical((packed >> s.start) & s.mask)
-            values[s.name] = value
-            if not in_range:
-                bad += (s.name,)
+        for name_s, start, mask, sign_bit, wrap, raw_min, raw_max, names, integer, scale, offset \
+                in plan.decode_table:
+            raw = packed >> start & mask
+            if raw & sign_bit:
+                raw -= wrap
+            if raw < raw_min or raw > raw_max:
+                bad += (name_s,)
+            if names is not None:
+                values[name_s] = names.get(raw, raw)
+            elif integer:
+                values[name_s] = raw
+            else:
+                values[name_s] = raw * scale + offset
         status = "ok"
         if plan.data_id is not None:
             counter = (packed >> plan.counter_signal.start) & 0xF
