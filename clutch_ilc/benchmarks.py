@@ -158,3 +158,16 @@ def ilc_update_us() -> dict:
         result[name] = float(np.median(times))
     result["oracle/f64"] = result["oracle"] / result["f64"]
     return result
+
+
+@benchmark("campaign_runs_per_s")
+def campaign_runs_per_s() -> dict:
+    """Campaign throughput (issue 10): learning runs per second on a
+    LocalCluster of 1 and of 2 worker processes ("1", "2"; "speedup" = 2 / 1),
+    8 runs of the proposed law on plant variants 0-7 (SPEC §9), 100 trials
+    each, default configuration; timed from submission to the last row,
+    after every worker has built its observer.  The slowest entry (~30 s):
+    two clusters are started, and the runs take whole seconds."""
+    from .campaign import measure_throughput
+
+    return measure_throughput(workers=(1, 2), runs=8, iterations=100)

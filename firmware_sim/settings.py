@@ -2,9 +2,13 @@
 and the controller never sees."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from ilc_core.errors import ConfigError
 from ilc_core.params import ClutchParams
 
 
@@ -50,3 +54,34 @@ def plant_params(nominal: ClutchParams, s: PlantSettings) -> ClutchParams:
         c_p=s.c_p,
         sq_factor=s.sq_factor,
     )
+
+
+#: SPEC §9: the mismatch factors a campaign variant scatters, in the order of
+#: its draw r[0..5]; r[6] moves the current offset.
+VARIANT_FACTORS = ("K_mag_factor", "c_s_factor", "F_s_factor", "mu_f_factor", "x_pz0_factor",
+                   "sigma_factor")
+
+
+def plant_variant(base: PlantSettings, *, spread: float, campaign_seed: int, variant: int,
+                  I_0_nominal: float) -> PlantSettings:
+    """Plant variant `variant` of a robustness campaign (SPEC §9).
+
+    r = default_rng([1, campaign_seed, variant]).uniform(-1, 1, 7); each factor
+    of `VARIANT_FACTORS` becomes base factor x (1 + spread r[m]), the current
+    offset base offset + 2 spread I_0_nominal r[6] [mA]; every other setting is
+    `base`'s.  With the default `base` (SPEC §3) these are SPEC §9's values.
+
+    spread : relative half-width of the scatter, in [0, 1) [-].
+    campaign_seed, variant : non-negative integers (S and j of SPEC §9).
+    I_0_nominal : the nominal solenoid current offset [mA].
+    """
+    if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not 0.0 <= spread < 1.0:
+        raise ConfigError(f"spread = {spread!r}: must lie in [0, 1) (factors stay positive)")
+    for name, value in (("campaign seed", campaign_seed), ("variant", variant)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ConfigError(f"{name} = {value!r}: must be an integer >= 0")
+    r = np.random.default_rng([1, int(campaign_seed), int(variant)]).uniform(-1.0, 1.0, size=7)
+    values = {name: getattr(base, name) * (1.0 + spread * float(r[m]))
+              for m, name in enumerate(VARIANT_FACTORS)}
+    values["I_0_offset_ma"] = base.I_0_offset_ma + 2.0 * spread * I_0_nominal * float(r[6])
+    return dataclasses.replace(base, **values)
