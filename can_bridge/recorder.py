@@ -1,0 +1,47 @@
+"""Record every frame a node sends and receives, with python-can's writers.
+
+`RecordingBus` wraps the node's bus: a `can.BusABC` that forwards to the real
+bus and hands each frame to a `can.Logger` (the writer is chosen by the file
+suffix: .blf, .asc, .log (candump), .csv, .mf4 with python-can's MDF extra),
+so `python -m can.player` replays a run and `cantools decode` reads a candump
+log.  Sent frames are stamped with the wall time of sending (`is_rx=False`).
+"""
+from __future__ import annotations
+
+import time
+
+import can
+
+
+class RecordingBus(can.BusABC):
+    """`bus` with every frame also written to `writer` (a `can.Listener`)."""
+
+    def __init__(self, bus: can.BusABC, writer: can.Listener):
+        self._bus = bus
+        self._writer = writer
+        self.channel_info = f"{bus.channel_info} (recorded)"
+        super().__init__(channel=None)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._bus.send(msg, timeout)
+        msg.timestamp = time.time()
+        msg.is_rx = False
+        self._writer.on_message_received(msg)
+
+    def _recv_internal(self, timeout: float | None):
+        msg = self._bus.recv(timeout)
+        if msg is not None:
+            self._writer.on_message_received(msg)
+        return msg, False
+
+    def shutdown(self) -> None:
+        try:
+            self._writer.stop()
+        finally:
+            self._bus.shutdown()
+            super().shutdown()
+
+
+def open_writer(path) -> can.Listener:
+    """A python-can writer for `path`, chosen by its suffix (`can.Logger`)."""
+    return can.Logger(str(path))
