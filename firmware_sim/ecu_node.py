@@ -1,0 +1,286 @@
+"""The simulated clutch ECU on the bus (SPEC §8.3): the benchmark plant behind
+`TCU_TrialCtrl` and `TCU_ClutchCmd`.
+
+The node is driven from outside, like a libcanard instance: `handle(msg)` for
+each received frame, `poll()` for what time makes due (the 10 ms `ECU_Status`,
+and in real time the 1 kHz ticks), `next_deadline()` to know how long the
+caller may block on the bus.  `serve()` is that loop for a node on its own
+(its own process or thread).  The bus and the clock are injected; the node
+never opens a bus.
+
+Behaviour (SPEC §8.3):
+
+- `start` (trial i, N ticks): reset the plant to the initial state of SPEC §3,
+  start trial i's noise (`default_rng([seed, i])`), state `running`, and send
+  `ECU_Status` at once.  N < 1 is refused and counted (`refused_starts`).
+  A `start` while running restarts with the new trial.
+- `abort`: 0 mA, `idle`, at once.  `idle`: a `done` ECU returns to `idle`;
+  ignored otherwise.
+- Lockstep: a `TCU_ClutchCmd` for the next tick k samples tick k at its start,
+  sends `ECU_ClutchMeas` then `ECU_BenchTruth` of tick k, and integrates the
+  tick with the commanded current.  A command outside a running trial or for
+  any other tick is not applied and counted (`Status_RejectedCmds`).
+- Real time: tick k starts at t_0 + k Ts on the clock, t_0 one tick after the
+  `start` arrived (so the TCU's first command can be on time); it samples,
+  sends, and integrates with the command for tick k if one arrived before the
+  tick began, else with the last value held, and counts a deadline miss
+  (`Status_DeadlineMisses`).  A command for a tick that has already begun
+  still replaces the held value (it is the newest the TCU asked for).
+- After tick N-1: `done` and 0 mA held.  `ECU_Status` every 10 ms and on every
+  change of state, trial or fault.
+
+E2E rule of this node (SPEC §8.2 leaves it to the node): a frame whose CRC
+fails is dropped and counted; a counter jump or repeat is accepted (a TCU that
+restarts begins again at any counter) and counted.  The stricter supervision
+with timeouts and a safe state is a later issue's.
+
+Physical values beyond the DBC range are saturated, as a sensor saturates.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+from can_bridge import Codec
+
+log = logging.getLogger(__name__)
+
+STATUS_PERIOD_S = 0.010
+
+CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
+                                  "TCU_TrialCtrl", "ECU_Status")
+
+
+@dataclass
+class EcuCounters:
+    """What the node counted since it was created (the per-trial counts go out
+    in `ECU_Status`)."""
+
+    trials_started: int = 0
+    trials_done: int = 0
+    refused_starts: int = 0
+    rejected_cmds: int = 0
+    deadline_misses: int = 0
+    dropped_frames: Counter = field(default_factory=Counter)  # by decode status
+    counter_jumps: int = 0
+
+
+class EcuNode:
+    """The clutch ECU: a `BenchmarkPlant` behind the bus.
+
+    Parameters
+    ----------
+    bus : can.BusABC, the node's bus (opened by the caller).
+    plant : firmware_sim.plant.BenchmarkPlant; its `Ts` is the tick.
+    clock : object with `now()` [s] and `sleep_until(t)` (can_bridge.clock).
+    realtime : False = lockstep (advance on commands), True = 1 kHz on the clock.
+    send_bench_truth : send `ECU_BenchTruth` every tick (a simulated ECU does).
+    codec : can_bridge.Codec (default: a new one on dbc/clutch.dbc).
+    """
+
+    def __init__(self, bus, plant, clock, *, realtime: bool = False, send_bench_truth: bool = True,
+                 codec: Codec | None = None, status_period_s: float = STATUS_PERIOD_S):
+        self.bus, self.plant, self.clock = bus, plant, clock
+        self.realtime = bool(realtime)
+        self.send_bench_truth = bool(send_bench_truth)
+        self.codec = codec if codec is not None else Codec()
+        self.Ts = float(plant.Ts)
+        self.status_period_s = float(status_period_s)
+        self.counters = EcuCounters()
+        self.state = "idle"
+        self.trial = 0           # Status_Trial: 0 before the first trial, then the last one's
+        self.fault = "none"
+        self.n_ticks = 0
+        self.next_tick = 0       # the tick the next lockstep command is for / the next real-time tick
+        self.trial_misses = 0
+        self.trial_rejected = 0
+        self.current_ma = 0.0    # the current the ECU holds now
+        self._pending: tuple[int, float] | None = None  # real time: (tick, current) commanded ahead
+        self._t0 = 0.0           # real time: start of tick 0 on the clock
+        #: real time: how late each tick of the present trial started [s]
+        self.tick_lateness: list[float] = []
+        self._cmd_mod = self.codec.tick_modulus(CMD)
+        self._next_status = self.clock.now()
+        lim = self.codec.signal_range
+        self._torque_lim = lim(MEAS, "ClutchMeas_Torque")
+        self._true_lim = lim(BENCH, "Bench_TorqueTrue")
+        self._pos_lim = lim(BENCH, "Bench_PistonPos")
+
+    # ---- the loop ----------------------------------------------------------
+    def next_deadline(self) -> float:
+        """Clock time [s] by which `poll()` must run next."""
+        t = self._next_status
+        if self.realtime and self.state == "running":
+            t = min(t, self._t0 + self.next_tick * self.Ts)
+        return t
+
+    def service(self) -> int:
+        """Handle every frame already received (no blocking), then `poll()`.
+        Returns the number of frames handled."""
+        n = 0
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                break
+            self.handle(msg)
+            n += 1
+        self.poll()
+        return n
+
+    def serve(self, stop=None, max_block_s: float = 0.05) -> None:
+        """Run until `stop` (a threading.Event or anything with `is_set()`) is set.
+
+        Blocks on the bus until the next deadline (at most `max_block_s`, so
+        `stop` is seen); in real time the last 0.3 ms before a tick are spent
+        on the clock, not on the bus, so ticks start on time."""
+        while stop is None or not stop.is_set():
+            wait = self.next_deadline() - self.clock.now()
+            if self.realtime and self.state == "running" and wait < 3e-4:
+                self.clock.sleep_until(self.next_deadline())
+                msg = self.bus.recv(timeout=0.0)
+            else:
+                msg = self.bus.recv(timeout=min(max(wait - (3e-4 if self.realtime else 0.0), 0.0),
+                                                max_block_s))
+            if msg is not None:
+                self.handle(msg)
+            self.poll()
+
+    def poll(self) -> None:
+        """Do what the clock has made due: real-time ticks, the periodic status."""
+        now = self.clock.now()
+        if self.realtime:
+            while self.state == "running" and now >= self._t0 + self.next_tick * self.Ts:
+                self._realtime_tick(now)
+        if now >= self._next_status:
+            self._send_status()
+
+    # ---- frames in ---------------------------------------------------------
+    def handle(self, msg) -> None:
+        """One received frame; anything not for this node is ignored."""
+        d = self.codec.decode(msg)
+        if d.name not in (CMD, CTRL):
+            if d.name is None:  # not a frame of the DBC: foreign, error or remote frame
+                self.counters.dropped_frames[d.status] += 1
+            return
+        if d.status == "counter":
+            self.counters.counter_jumps += 1
+        elif not d.ok:
+            self.counters.dropped_frames[d.status] += 1
+            return
+        if d.name == CTRL:
+            self._trial_ctrl(d.signals)
+        else:
+            self._command(d.signals)
+
+    def _trial_ctrl(self, s: dict) -> None:
+        request = s.get("TrialCtrl_Request")
+        if request == "start":
+            n = int(s["TrialCtrl_Ticks"])
+            if n < 1:
+                self.counters.refused_starts += 1
+                log.warning("start of trial %s with %d ticks refused", s["TrialCtrl_Trial"], n)
+                return
+            self._start(int(s["TrialCtrl_Trial"]), n)
+        elif request == "abort":
+            self._pending = None
+            self.current_ma = 0.0
+            self._set_state("idle")
+        elif request == "idle":
+            if self.state == "done":
+                self._set_state("idle")
+
+    def _start(self, trial: int, n_ticks: int) -> None:
+        trial = max(trial, 1)  # the plant's noise streams are numbered from 1
+        self.plant.reset(n_ticks, trial=trial)
+        self.n_ticks, self.next_tick = n_ticks, 0
+        self.trial_misses = self.trial_rejected = 0
+        self.current_ma = 0.0
+        self._pending = None
+        self.tick_lateness = []
+        self._t0 = self.clock.now() + self.Ts
+        self.counters.trials_started += 1
+        self.trial = trial
+        self.state = "running"
+        self._send_status()  # always: a restart of the same trial number is news too
+
+    def _command(self, s: dict) -> None:
+        current = float(s["ClutchCmd_Current"])
+        tick_raw = int(s["ClutchCmd_Tick"])
+        if self.state != "running":
+            self._reject()
+            return
+        if not self.realtime:
+            if tick_raw != self.next_tick % self._cmd_mod:
+                self._reject()
+                return
+            k = self.next_tick
+            self.current_ma = current
+            self._sample_and_integrate(k, current)
+            self.next_tick = k + 1
+            if self.next_tick >= self.n_ticks:
+                self._finish()
+            return
+        # real time: the next tick to start is self.next_tick
+        if tick_raw == self.next_tick % self._cmd_mod:
+            self._pending = (self.next_tick, current)
+        elif self.next_tick > 0 and tick_raw == (self.next_tick - 1) % self._cmd_mod:
+            self.current_ma = current  # late: its tick ran on the held value (counted there)
+        else:
+            self._reject()
+
+    def _reject(self) -> None:
+        self.counters.rejected_cmds += 1
+        self.trial_rejected += 1
+
+    # ---- ticks -------------------------------------------------------------
+    def _realtime_tick(self, now: float) -> None:
+        k = self.next_tick
+        self.tick_lateness.append(now - (self._t0 + k * self.Ts))
+        if self._pending is not None and self._pending[0] == k:
+            self.current_ma = self._pending[1]
+        else:
+            self.trial_misses += 1
+            self.counters.deadline_misses += 1
+        self._pending = None
+        self._sample_and_integrate(k, self.current_ma)
+        self.next_tick = k + 1
+        if self.next_tick >= self.n_ticks:
+            self._finish()
+
+    def _sample_and_integrate(self, k: int, current: float) -> None:
+        sample = self.plant.step(current)
+        send = self.bus.send
+        enc = self.codec.encode
+        send(enc(MEAS, {"ClutchMeas_Torque": _clip(sample.torque_meas, self._torque_lim),
+                        "ClutchMeas_Tick": k}))
+        if self.send_bench_truth:
+            send(enc(BENCH, {"Bench_TorqueTrue": _clip(sample.torque_true, self._true_lim),
+                             "Bench_PistonPos": _clip(sample.piston_pos, self._pos_lim),
+                             "Bench_Tick": k}))
+
+    def _finish(self) -> None:
+        self.current_ma = 0.0
+        self.counters.trials_done += 1
+        self._set_state("done")
+
+    # ---- status ------------------------------------------------------------
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            self.state = state
+            self._send_status()
+
+    def _send_status(self) -> None:
+        self.bus.send(self.codec.encode(STATUS, {
+            "Status_State": self.state, "Status_Trial": self.trial, "Status_Fault": self.fault,
+            "Status_DeadlineMisses": min(self.trial_misses, 255),
+            "Status_RejectedCmds": min(self.trial_rejected, 255),
+        }))
+        self._next_status = self.clock.now() + self.status_period_s
+
+
+def _clip(value: float, limits: tuple[float, float]) -> float:
+    if not math.isfinite(value):
+        return limits[1]
+    return min(max(value, limits[0]), limits[1])
