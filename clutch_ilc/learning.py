@@ -5,9 +5,12 @@ a TCU sees (the commanded current and the measured torque); the stored trial
 then goes to the learning law, which returns u_{i+1}.  Metrics (SPEC §7) are
 taken on the bench-only noise-free torque and never reach the law.
 
-The plant and the observer are injected (anything with `reset()`/`run_trial()`
-resp. `reset()`/`run()`), so the same loop drives the in-process plant and,
-later, the clutch ECU behind a CAN bus.
+Where the trials come from is injected: a *trial source* has
+`run_trial(i, current) -> trial` for 1-based trial numbers i.  `DirectTrials`
+runs the in-process plant and then the observer over the stored trial;
+`BusTrials` (clutch_ilc.bus_session) plays the trial to a clutch ECU over CAN,
+the observer stepping once per received measurement.  The loop, the metrics
+and the reports are the same for both (`run_learning_on`).
 """
 from __future__ import annotations
 
@@ -60,6 +63,8 @@ class LearningResult:
     #: bench + controller signals of selected trials, keyed by 1-based trial number
     trials: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     law: dict = field(default_factory=dict)
+    #: "bench" (noise-free bench torque, SPEC §7) or "measured" (no bench truth)
+    metrics_from: str = "bench"
 
     @property
     def iterations(self) -> int:
@@ -88,30 +93,88 @@ def default_snapshots(iterations: int) -> list[int]:
     return sorted({m for m in marks if m <= iterations} | {iterations})
 
 
+@dataclass
+class TrialData:
+    """One trial as the loop gets it from a trial source; arrays shape (N,).
+
+    t [s]; torque_meas [N m] (what the TCU measured); x_hat (N, 2) [m]
+    (a-priori observer estimate at each tick); bench-only, for metrics and
+    figures: torque_true [N m], piston_pos [m], chamber_pressure [Pa],
+    spool_pos [m] (NaN where the source has none).
+    """
+
+    t: np.ndarray
+    torque_meas: np.ndarray
+    x_hat: np.ndarray
+    torque_true: np.ndarray
+    piston_pos: np.ndarray
+    chamber_pressure: np.ndarray
+    spool_pos: np.ndarray
+
+
+class TrialSource(Protocol):
+    def run_trial(self, trial: int, current: np.ndarray):
+        """Play `current` (N,) [mA] as trial `trial` (1-based); returns a
+        `TrialData`-like object (attributes as TrialData)."""
+
+
+class DirectTrials:
+    """Trials straight from an in-process plant, no bus (`--no-bus`).
+
+    plant : `firmware_sim.plant.BenchmarkPlant` (or anything with
+        `reset(n, trial=i)` and `run_trial(current) -> record`).
+    observer : has `run(current, torque_meas) -> x_hat (N, 2)`, from its
+        initial estimate at every call (the whole-trial form of the same
+        per-tick kernel the bus TCU steps).
+    """
+
+    def __init__(self, plant, observer):
+        self.plant, self.observer = plant, observer
+
+    def run_trial(self, trial: int, current: np.ndarray) -> TrialData:
+        self.plant.reset(len(current), trial=trial)
+        rec = self.plant.run_trial(current)
+        x_hat = self.observer.run(current, rec.torque_meas)
+        return TrialData(np.asarray(rec.t, float), np.asarray(rec.torque_meas, float), x_hat,
+                         np.asarray(rec.torque_true, float), np.asarray(rec.piston_pos, float),
+                         np.asarray(rec.chamber_pressure, float), np.asarray(rec.spool_pos, float))
+
+
 def run_learning(plant, observer, law: LearningLaw, torque_ref: np.ndarray, piston_ref: np.ndarray,
-                 u0: np.ndarray, iterations: int, *, snapshots: Sequence[int] | None = None,
-                 on_trial: Callable[[int, float, float], None] | None = None,
-                 diagnose: Callable[[StoredTrial], dict] | None = None) -> LearningResult:
+                 u0: np.ndarray, iterations: int, **kwargs) -> LearningResult:
+    """`run_learning_on(DirectTrials(plant, observer), ...)`: the direct loop."""
+    return run_learning_on(DirectTrials(plant, observer), law, torque_ref, piston_ref, u0, iterations,
+                           **kwargs)
+
+
+def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarray, piston_ref: np.ndarray,
+                    u0: np.ndarray, iterations: int, *, snapshots: Sequence[int] | None = None,
+                    on_trial: Callable[[int, float, float], None] | None = None,
+                    diagnose: Callable[[StoredTrial], dict] | None = None,
+                    metrics_from: str = "bench") -> LearningResult:
     """Run `iterations` trials of learning; returns per-trial metrics and snapshots.
 
-    plant : has `run_trial(current (N,)) -> record` with attributes t,
-        torque_meas, torque_true, piston_pos, chamber_pressure, spool_pos.
-    observer : has `run(current (N,), torque_meas (N,)) -> x_hat (N, 2)`
-        (resetting itself to its initial estimate at each call).
+    source : a trial source (`DirectTrials`, `bus_session.BusTrials`).
     torque_ref, piston_ref : (N,) [N m], [m]: for the metrics and figures.
     on_trial(i, rmse, max) : called after each trial (progress display).
+    metrics_from : "bench" (SPEC §7: the noise-free bench torque) or
+        "measured" (a HIL bench without bench truth: the measured torque,
+        noise included, so the numbers are not comparable to SPEC §7's).
     """
     u = np.array(u0, dtype=float)
     if u.ndim != 1 or u.shape != np.shape(torque_ref):
         raise ShapeError(f"initial input must have shape {np.shape(torque_ref)}, got {u.shape}")
     keep = set(default_snapshots(iterations) if snapshots is None else snapshots)
-    result = LearningResult(method=law.name, t=None, u_initial=u.copy(), law=law.describe())
+    if metrics_from not in ("bench", "measured"):
+        raise ValueError(f"metrics_from must be 'bench' or 'measured', got {metrics_from!r}")
+    result = LearningResult(method=law.name, t=None, u_initial=u.copy(), law=law.describe(),
+                            metrics_from=metrics_from)
     for i in range(1, iterations + 1):
-        rec = plant.run_trial(u)
-        x_hat = observer.run(u, rec.torque_meas)
+        rec = source.run_trial(i, u)
+        x_hat = rec.x_hat
         if result.t is None:
             result.t = np.asarray(rec.t, dtype=float)
-        rmse, mx = tracking_errors(torque_ref, rec.torque_true)
+        rmse, mx = tracking_errors(torque_ref, rec.torque_true if metrics_from == "bench" else rec.torque_meas)
         if not (np.isfinite(rmse) and np.all(np.isfinite(x_hat))):
             raise DivergenceError(f"{law.name}: trial {i} produced non-finite signals")
         result.rmse_nm.append(rmse)
