@@ -171,3 +171,64 @@ def campaign_runs_per_s() -> dict:
     from .campaign import measure_throughput
 
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)
+
+
+def _lockstep_rate(bus_cls, trials: int = 5) -> float:
+    """Ticks per second of lockstep trials over an in-process bus pair of `bus_cls`."""
+    import itertools
+
+    from can_bridge.clock import MonotonicClock
+    from firmware_sim.ecu_node import EcuNode
+
+    from .config import load_config
+    from .factory import make_plant
+    from .methods import initial_input, shared_setup
+    from .tcu_node import TcuNode
+
+    cfg = load_config(None)
+    ref, observer = shared_setup(cfg)
+    u = initial_input(cfg, ref)
+    channel = f"bench-{bus_cls.__name__}-{next(_bench_channels)}"
+    tcu_bus, ecu_bus = bus_cls(channel=channel), bus_cls(channel=channel)
+    try:
+        clock = MonotonicClock()
+        ecu = EcuNode(ecu_bus, make_plant(cfg), clock)
+        tcu = TcuNode(tcu_bus, clock, observer, Ts=cfg.trial.Ts, pump=ecu.service)
+        ecu.poll()
+        tcu.wait_for_ecu(2.0)
+        tcu.run_trial(1, u)  # warm-up
+        t0 = time.perf_counter()
+        for i in range(2, trials + 2):
+            tcu.run_trial(i, u)
+        return trials * u.shape[0] / (time.perf_counter() - t0)
+    finally:
+        tcu_bus.shutdown()
+        ecu_bus.shutdown()
+
+
+_bench_channels = __import__("itertools").count()
+
+
+@benchmark("lockstep_ticks_per_s")
+def lockstep_ticks_per_s() -> dict:
+    """Lockstep ticks per second, TCU + ECU nodes in one process on the
+    virtual interface (one command, a measurement and a bench-truth frame per
+    tick, encoded, E2E-protected and decoded): `virtual` is what the CLI runs
+    (can_bridge.virtual.FastVirtualBus), `python_can_virtual` python-can's own
+    VirtualBus with its deepcopy per frame."""
+    from can.interfaces.virtual import VirtualBus
+
+    from can_bridge.virtual import FastVirtualBus
+
+    return {"virtual": round(_lockstep_rate(FastVirtualBus)),
+            "python_can_virtual": round(_lockstep_rate(VirtualBus))}
+
+
+@benchmark("bus_load_pct")
+def bus_load_pct() -> dict:
+    """Worst-case load of the periodic frames of dbc/clutch.dbc at 500 kbit/s
+    with bit stuffing (can_bridge.bus_load), percent."""
+    from can_bridge import bus_load
+
+    load = bus_load()
+    return {"worst_case": round(float(load["bus_load_pct"]), 2)}

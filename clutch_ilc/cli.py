@@ -15,7 +15,7 @@ import sys
 from ilc_core.errors import ClutchIlcError
 
 #: Subcommand modules, in the order `--help` lists them.
-COMMANDS = ["simulate", "learn", "campaign", "gains", "bench"]
+COMMANDS = ["simulate", "learn", "ecu", "campaign", "gains", "bench"]
 
 
 def build_parser() -> argparse.ArgumentParser:

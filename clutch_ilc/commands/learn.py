@@ -1,5 +1,11 @@
 """`clutch-ilc learn` and `clutch-ilc compare`: the learning loop, one method
-or all of them on the same seed and noise, with the paper's figures."""
+or all of them on the same seed and noise, with the paper's figures.
+
+The trials go over CAN by default (SPEC §8): the TCU node talks to a clutch ECU
+node, in this process on python-can's `virtual` interface (the embedded
+default), or an ECU on the bus for any other interface (`clutch-ilc ecu`).
+`--no-bus` runs the direct loop instead; the results agree up to the DBC's
+quantisation."""
 from __future__ import annotations
 
 import json
@@ -14,9 +20,13 @@ from ilc_core.errors import ConfigError, OutputError
 
 from ..config import load_config
 from ..factory import make_plant
-from ..learning import run_learning
+from ..learning import DirectTrials, run_learning_on
 from ..methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
 from ..report import plot_all, write_method_files, write_summary
+from . import _bus
+
+#: how long learn/compare wait for the first ECU_Status of an ECU on the bus
+ECU_WAIT_S = 5.0
 
 
 def _common(p) -> None:
@@ -30,6 +40,19 @@ def _common(p) -> None:
                         "and conventional laws; plead has no fixed-point version and stays float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _bus.add_bus_arguments(p)
+    g = p.add_argument_group("trial path")
+    g.add_argument("--no-bus", action="store_true",
+                   help="direct loop: call the plant in-process, no CAN frames")
+    g.add_argument("--ecu", choices=("auto", "local", "bus"), default="auto",
+                   help="auto (default): start the ECU node in this process on the virtual interface, "
+                        "expect one on the bus otherwise; local: start it in-process anyway; bus: "
+                        "expect one on the bus")
+    g.add_argument("--ecu-wait", type=float, default=ECU_WAIT_S, metavar="S",
+                   help=f"seconds to wait for the ECU's first ECU_Status (default {ECU_WAIT_S:g})")
+    g.add_argument("--no-bench-truth", action="store_true",
+                   help="the ECU sends no ECU_BenchTruth (a HIL bench): metrics then come from the "
+                        "measured, noisy torque")
 
 
 def add_subparser(sub) -> None:
@@ -79,18 +102,122 @@ def _prepare_out(out: Path) -> Path:
     return out
 
 
+class _Trials:
+    """The trial path of a run: direct, or over the bus with the ECU where it is.
+
+    Opens the bus(es) on entry (this is CLI code: the only place a bus is
+    opened) and closes them on exit, whatever happened."""
+
+    def __init__(self, cfg, args, observer):
+        self.cfg, self.args, self.observer = cfg, args, observer
+        self.buses, self.local_ecu, self.bus_cfg, self.sources = [], None, None, []
+        self.ecu_where = None
+
+    def __enter__(self):
+        args = self.args
+        if args.no_bus:
+            return self
+        from can_bridge.clock import MonotonicClock
+
+        from ..bus_session import BusTrials, LocalEcu
+        from ..tcu_node import BusTimeout, TcuNode
+        from firmware_sim.ecu_node import EcuNode
+
+        if args.ecu_wait <= 0:
+            raise ConfigError(f"--ecu-wait {args.ecu_wait}: must be > 0")
+        self.bus_cfg = cfg = _bus.bus_config(args)
+        local = args.ecu == "local" or (args.ecu == "auto" and cfg["interface"] == "virtual")
+        clock = MonotonicClock()
+        try:
+            tcu_bus = _bus.open_bus(cfg, args.log)
+            self.buses.append(tcu_bus)
+            if local:
+                ecu_bus = _bus.open_bus(cfg)
+                self.buses.append(ecu_bus)
+                node = EcuNode(ecu_bus, make_plant(self.cfg), clock, realtime=args.realtime,
+                               send_bench_truth=not args.no_bench_truth)
+                self.local_ecu = LocalEcu(node).start()
+            self.ecu_where = "in-process" if local else "on the bus"
+            self._tcu = TcuNode(tcu_bus, clock, self.observer, Ts=self.cfg.trial.Ts, realtime=args.realtime,
+                                expect_bench_truth=not args.no_bench_truth,
+                                pump=self.local_ecu.pump if self.local_ecu else None)
+            try:
+                self._tcu.wait_for_ecu(args.ecu_wait)
+            except BusTimeout:
+                raise BusTimeout(f"no ECU_Status on {_bus.describe(cfg)} within {args.ecu_wait:g} s: "
+                                 f"start an ECU with `{_bus.ecu_command(cfg, args.realtime)}` "
+                                 f"(or pass --ecu local)") from None
+            self._BusTrials = BusTrials
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def source(self):
+        """A trial source for one method (trial numbers start at 1: the same noise)."""
+        if self.args.no_bus:
+            # a fresh plant per method: the same seed, the same noise sequence
+            return DirectTrials(make_plant(self.cfg), self.observer)
+        src = self._BusTrials(self._tcu)
+        self.sources.append(src)
+        return src
+
+    def describe(self) -> dict:
+        if self.args.no_bus:
+            return {"path": "direct (--no-bus)"}
+        info = {"path": "bus", "interface": self.bus_cfg.get("interface"),
+                "channel": str(self.bus_cfg.get("channel")), "ecu": self.ecu_where,
+                "mode": "realtime" if self.args.realtime else "lockstep",
+                "bench_truth": not self.args.no_bench_truth}
+        if self.args.log:
+            info["log"] = str(self.args.log)
+        return info
+
+    def __exit__(self, *exc):
+        if self.local_ecu is not None:
+            self.local_ecu.stop()
+        for bus in self.buses:
+            try:
+                bus.shutdown()
+            except Exception:  # closing must not hide the run's own error
+                pass
+        self.buses = []
+        return False
+
+
 def _run(cfg, methods: list[str], out: Path, args) -> dict:
     results = {}
     setups = {}
     n = cfg.learning.iterations
     started = time.perf_counter()
     shared = shared_setup(cfg, kernel=args.kernel)
+    with _Trials(cfg, args, shared[1]) as trials:
+        summary = _learn_all(cfg, methods, out, args, shared, trials, results, setups)
+    wall = time.perf_counter() - started
+    ref = next(iter(setups.values())).reference
+    summary = write_summary(out, results, seed=cfg.noise.seed, sigma_w=cfg.noise.sigma_w, extra=summary)
+    cfg.write(out / "config.toml")
+    (out / "run.json").write_text(json.dumps({
+        "command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
+        "kernel": args.kernel, "wall_time_s": round(wall, 2), "python": platform.python_version(),
+        "numpy": np.__version__, "trials": trials.describe(),
+    }, indent=1))
+    if not args.no_plots:
+        plot_all(out, results, ref.torque, ref.piston_position, float(ref.t[ref.contact_index]))
+    return summary
+
+
+def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> dict:
+    """Learn every method; returns the bus part of the summary (timing per method)."""
+    n = cfg.learning.iterations
+    bus_summary = {}
     for name in methods:
         setup = build_method(cfg, name, kernel=args.kernel, shared=shared)
         setups[name] = setup
-        plant = make_plant(cfg)  # a fresh plant per method: the same seed, the same noise sequence
+        source = trials.source()
         bar = None
-        if not args.quiet:
+        t_method = time.perf_counter()
+        if not args.quiet and sys.stderr.isatty():  # no carriage-return updates in a log or CI
             from tqdm import tqdm
             bar = tqdm(total=n, desc=f"{name:>16}", unit="trial", leave=True, file=sys.stderr,
                        dynamic_ncols=True)
@@ -101,26 +228,27 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
                 bar.set_postfix_str(f"max {mx:6.2f} N m, rmse {rmse:5.2f}")
 
         try:
-            res = run_learning(plant, setup.observer, setup.law, setup.reference.torque,
-                               setup.reference.piston_position, setup.u0, n,
-                               on_trial=on_trial, diagnose=setup.diagnose)
+            res = run_learning_on(source, setup.law, setup.reference.torque,
+                                  setup.reference.piston_position, setup.u0, n, on_trial=on_trial,
+                                  diagnose=setup.diagnose,
+                                  metrics_from="measured" if args.no_bench_truth and not args.no_bus
+                                  else "bench")
         finally:
             if bar is not None:
                 bar.close()
         results[name] = res
+        if not args.quiet and bar is None:
+            print(f"{name}: {n} trials in {time.perf_counter() - t_method:.1f} s, last max error "
+                  f"{res.max_error_nm[-1]:.2f} N m", file=sys.stderr, flush=True)
         write_method_files(out, res, setup.reference.torque, setup.reference.piston_position)
-    wall = time.perf_counter() - started
-    ref = next(iter(setups.values())).reference
-    summary = write_summary(out, results, seed=cfg.noise.seed, sigma_w=cfg.noise.sigma_w)
-    cfg.write(out / "config.toml")
-    (out / "run.json").write_text(json.dumps({
-        "command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
-        "kernel": args.kernel, "wall_time_s": round(wall, 2), "python": platform.python_version(),
-        "numpy": np.__version__,
-    }, indent=1))
-    if not args.no_plots:
-        plot_all(out, results, ref.torque, ref.piston_position, float(ref.t[ref.contact_index]))
-    return summary
+        if hasattr(source, "timing"):
+            bus_summary[name] = source.timing()
+    extra = {"trial_path": trials.describe()}
+    if bus_summary:
+        extra["bus_timing"] = bus_summary
+    if args.no_bench_truth and not args.no_bus:
+        extra["metrics_from"] = "measured torque (no bench truth): not comparable to SPEC §7"
+    return extra
 
 
 def format_table(summary: dict) -> str:

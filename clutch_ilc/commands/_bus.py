@@ -1,0 +1,124 @@
+"""Bus options shared by `ecu`, `learn` and `compare`, and the one place the
+CLI opens a bus (only `main()` code paths call `open_bus`).
+
+Configuration follows python-can: `--interface`/`--channel`/`--bus-option`
+first, then `can.rc`, `CAN_INTERFACE`/`CAN_CHANNEL`/`CAN_CONFIG` and
+`~/.canrc` (`can.util.load_config`); with nothing configured anywhere the
+embedded default is python-can's in-process `virtual` interface.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ilc_core.errors import ConfigError, OutputError
+
+from ..tcu_node import BusError
+
+DEFAULT_CHANNEL = "clutch-ilc"
+VCAN_RECIPE = "sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4", ".trc", ".db")
+
+
+def add_bus_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("bus (python-can)")
+    g.add_argument("--interface", metavar="I",
+                   help="python-can interface: virtual (in-process, the default when python-can has no "
+                        "configuration), socketcan, remote, pcan, ...; else can.rc / CAN_INTERFACE / ~/.canrc")
+    g.add_argument("--channel", metavar="C",
+                   help=f"channel, e.g. vcan0, can0, ws://127.0.0.1:54701/ (virtual default: {DEFAULT_CHANNEL})")
+    g.add_argument("--bus-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra keyword for can.Bus, e.g. bitrate=500000 (repeatable)")
+    g.add_argument("--realtime", action="store_true",
+                   help="bench mode: both nodes on the wall clock at 1 kHz (default: lockstep, as fast "
+                        "as the bus carries the frames)")
+    g.add_argument("--log", type=Path, metavar="FILE",
+                   help="record every frame with python-can's writer for the suffix "
+                        "(.blf, .asc, .log = candump, .csv, .mf4 with python-can[mf4])")
+
+
+def bus_config(args) -> dict:
+    """The can.Bus keyword arguments: ours, then python-can's configuration sources."""
+    import can
+
+    given: dict = {}
+    for item in args.bus_option:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--bus-option {item!r}: expected KEY=VALUE, e.g. bitrate=500000")
+        given[key.strip()] = can.util.cast_from_string(value.strip())
+    if args.interface:
+        given["interface"] = args.interface
+    if args.channel:
+        given["channel"] = args.channel
+    try:
+        cfg = dict(can.util.load_config(config=dict(given)))
+    except can.CanInterfaceNotImplementedError:
+        if args.interface:
+            known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+            raise ConfigError(f"--interface {args.interface!r}: not a python-can interface (known: {known})") \
+                from None
+        cfg = {**given, "interface": "virtual"}
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"bus configuration: {exc}") from None
+    if cfg.get("interface") == "virtual" and not cfg.get("channel"):
+        cfg["channel"] = DEFAULT_CHANNEL
+    return {k: v for k, v in cfg.items() if v is not None}
+
+
+def describe(cfg: dict) -> str:
+    return f"{cfg.get('interface')}:{cfg.get('channel')}"
+
+
+def open_bus(cfg: dict, log_path: Path | None = None):
+    """Open the bus of `cfg`; one clear line (BusError) if it cannot be opened."""
+    import can
+
+    try:
+        if cfg.get("interface") == "virtual":
+            # python-can's virtual interface, minus its deepcopy per frame (can_bridge.virtual)
+            from can_bridge.virtual import FastVirtualBus
+
+            bus = FastVirtualBus(**{k: v for k, v in cfg.items() if k != "interface"})
+        else:
+            bus = can.Bus(**cfg)
+    except Exception as exc:  # python-can raises per backend: CanError, OSError, ImportError, ...
+        raise BusError(_open_failure(cfg, exc)) from None
+    if log_path is None:
+        return bus
+    from can_bridge.recorder import RecordingBus, open_writer
+
+    if log_path.suffix.lower() not in LOG_SUFFIXES:
+        bus.shutdown()
+        raise ConfigError(f"--log {log_path}: unknown log format {log_path.suffix!r} "
+                          f"(known: {', '.join(LOG_SUFFIXES)})")
+    try:
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        writer = open_writer(log_path)
+    except (OSError, ValueError, ImportError) as exc:
+        bus.shutdown()
+        raise OutputError(f"--log {log_path}: {exc}") from None
+    return RecordingBus(bus, writer)
+
+
+def _open_failure(cfg: dict, exc: Exception) -> str:
+    where = describe(cfg)
+    reason = " ".join(str(exc).split()) or type(exc).__name__
+    interface = cfg.get("interface")
+    if interface == "socketcan":
+        return (f"cannot open {where}: {reason}. Create a virtual CAN interface with: {VCAN_RECIPE} "
+                f"(a kernel without SocketCAN cannot; then use python-can-remote on 127.0.0.1, see README)")
+    if interface == "remote":
+        return (f"cannot open {where}: {reason}. Start a server first: "
+                f"python -m can_remote -i virtual -H 127.0.0.1 -p PORT (pip install python-can-remote)")
+    return f"cannot open {where}: {reason}"
+
+
+def ecu_command(cfg: dict, realtime: bool) -> str:
+    """The command line that starts an ECU for this bus (for error messages)."""
+    parts = ["clutch-ilc", "ecu", "--interface", str(cfg.get("interface"))]
+    if cfg.get("channel") is not None:
+        parts += ["--channel", str(cfg["channel"])]
+    if realtime:
+        parts.append("--realtime")
+    return " ".join(parts)

@@ -1,0 +1,61 @@
+"""`clutch-ilc ecu`: the simulated clutch ECU on a bus, until stopped (Ctrl-C or SIGTERM)."""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ilc_core.errors import ConfigError
+
+from ..config import load_config
+from ..factory import make_plant
+from . import _bus
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser(
+        "ecu", help="run the simulated clutch ECU on a CAN bus until stopped",
+        description="The benchmark plant of SPEC §3 behind the CAN node of SPEC §8: answers "
+                    "TCU_TrialCtrl and TCU_ClutchCmd with ECU_ClutchMeas, ECU_BenchTruth and "
+                    "ECU_Status. Lockstep by default (a tick per command); --realtime runs at 1 kHz "
+                    "on the wall clock. Trial i's noise is default_rng([seed, i]). Ctrl-C stops it.")
+    _bus.add_bus_arguments(p)
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="TOML file overriding the default configuration ([plant], [noise], [trial])")
+    p.add_argument("--seed", type=int, metavar="S", help="noise seed, overrides [noise] seed")
+    p.add_argument("--no-bench-truth", action="store_true",
+                   help="do not send ECU_BenchTruth (behave like a bench ECU of a vehicle)")
+    p.set_defaults(func=run_ecu)
+
+
+def run_ecu(args) -> int:
+    from can_bridge.clock import MonotonicClock
+    from firmware_sim.ecu_node import EcuNode
+
+    cfg = load_config(args.config)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise ConfigError(f"--seed {args.seed}: must be >= 0")
+        cfg = cfg.with_values("noise", seed=args.seed)
+    bus_cfg = _bus.bus_config(args)
+    bus = _bus.open_bus(bus_cfg, args.log)
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    node = EcuNode(bus, make_plant(cfg), MonotonicClock(), realtime=args.realtime,
+                   send_bench_truth=not args.no_bench_truth)
+    mode = "real time 1 kHz" if args.realtime else "lockstep"
+    print(f"clutch-ilc ecu: serving on {_bus.describe(bus_cfg)} ({mode}, seed {cfg.noise.seed}"
+          f"{', frames to ' + str(args.log) if args.log else ''}); Ctrl-C stops", file=sys.stderr, flush=True)
+    try:
+        node.serve(stop)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        bus.shutdown()
+    c = node.counters
+    print(f"clutch-ilc ecu: stopped after {c.trials_done} trials done ({c.trials_started} started), "
+          f"{c.rejected_cmds} commands rejected, {c.deadline_misses} deadline misses, "
+          f"{c.refused_starts} starts refused", file=sys.stderr)
+    return 0
