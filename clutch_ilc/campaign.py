@@ -155,10 +155,30 @@ def run_key(variant: int, seed: int, method: str, config_hash: str) -> tuple:
     return (int(variant), int(seed), str(method), str(config_hash))
 
 
-def config_hash(cfg: Config, kernel: str) -> str:
-    """Hash of everything that determines a run's numbers: the effective
-    configuration (every section, floats by repr), the kernel and ROW_VERSION."""
-    text = json.dumps({"config": cfg.to_dict(), "kernel": kernel, "row_version": ROW_VERSION},
+def law_section(method: str, sections: Iterable[str]) -> str | None:
+    """The config section of a method's settings: its name with "_" for "-"
+    ([norm_optimal]), else the part before the first "-" ([proposed] for
+    proposed-literal); None if there is none."""
+    sections = set(sections)
+    for name in (method.replace("-", "_"), method.split("-", 1)[0]):
+        if name in sections:
+            return name
+    return None
+
+
+def config_hash(cfg: Config, kernel: str, method: str) -> str:
+    """Hash of what determines the numbers of a `method` run: the effective
+    configuration (floats by repr) without the sections of the *other*
+    methods (so tuning plead, or a new method's section, leaves the proposed
+    rows valid), the kernel and ROW_VERSION.  Any other section counts, also
+    one added later: a resume then recomputes rather than mixes."""
+    raw = cfg.to_dict()
+    own = law_section(method, raw)
+    for m in METHODS:
+        other = law_section(m, raw)
+        if other is not None and other != own:
+            raw.pop(other, None)
+    text = json.dumps({"config": raw, "kernel": kernel, "method": method, "row_version": ROW_VERSION},
                       sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -186,11 +206,11 @@ def plan_runs(spec: CampaignSpec, base: Config) -> tuple[list[RunSpec], dict[int
         variants[j] = vcfg
         for seed in spec.seeds:
             cfg = vcfg.with_values("noise", seed=seed)
-            h = config_hash(cfg, spec.kernel)
             for method in spec.methods:
                 runs.append(RunSpec(variant=j, seed=seed, method=method, kernel=spec.kernel,
                                     campaign_seed=spec.campaign_seed, spread=float(spec.spread), config=cfg,
-                                    config_hash=h, config_file=variant_file(j)))
+                                    config_hash=config_hash(cfg, spec.kernel, method),
+                                    config_file=variant_file(j)))
     return runs, variants
 
 
@@ -363,6 +383,8 @@ ProgressFn = Callable[[Progress], None]
 def _dask_logs_quiet() -> Iterator[None]:
     """Dask logs every connect and close at INFO on its own handler; keep
     that out of a campaign's output unless the root logger asks for DEBUG."""
+    import distributed  # noqa: F401 - importing it sets its loggers' levels: adjust after
+
     dlog = logging.getLogger("distributed")
     before = dlog.level
     if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
@@ -409,8 +431,11 @@ def _dask_client(scheduler: str | None, workers: int | None, connect_timeout: fl
     n = (os.cpu_count() or 1) if workers is None else workers
     if n < 1:
         raise ConfigError(f"--workers {n}: must be >= 1 for a local cluster (0 runs serially)")
+    # no dashboard; the scheduler's plain HTTP endpoint (health, metrics) on
+    # a free loopback port, so campaigns of several users do not fight over 8787
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address=None, worker_dashboard_address=None,
+                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                            silence_logs=logging.ERROR)
     try:
         client = Client(cluster, set_as_default=False)
@@ -456,9 +481,16 @@ def _on_dask(client, runs: Sequence[RunSpec], tick: Callable[[int], None]) -> It
             run = by_future.pop(fut)
             if fut.status == "finished":
                 row = fut.result()
-            else:  # the worker died under it (e.g. KilledWorker) or the task was lost
-                exc = fut.exception()
-                row = failed_row(run, f"{type(exc).__name__}: {exc}")
+            elif fut.status == "cancelled":  # the scheduler went away: nothing is known of the run
+                raise SchedulerError("lost the Dask scheduler with runs in flight; the finished runs "
+                                     "are kept, rerun the same command to resume")
+            else:  # the run's workers died under it (distributed.KilledWorker): recorded as failed
+                try:
+                    exc = fut.exception()
+                    row = failed_row(run, f"{type(exc).__name__}: {exc}")
+                except Exception as lost:  # noqa: BLE001
+                    raise SchedulerError(f"lost a run on the Dask cluster ({type(lost).__name__}: {lost}); "
+                                         f"rerun the same command to resume") from None
             fut.release()
             fill()
             tick(min(len(by_future), threads()))
@@ -676,6 +708,23 @@ def check_scheduler_address(address: str) -> None:
                           f"({exc})") from None
 
 
+@contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold `out`/.campaign.lock: two campaigns must not write one folder."""
+    import fcntl
+
+    with open(out / ".campaign.lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise OutputError(f"{out}: another campaign is writing this folder (it holds "
+                              f"{out / '.campaign.lock'})") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def prepare_out(out: Path) -> Path:
     out = Path(out)
     try:
@@ -705,25 +754,30 @@ def run_campaign(spec: CampaignSpec, base: Config, out: Path, *, scheduler: str 
     if scheduler is not None:
         check_scheduler_address(scheduler)
     out = Path(out)
-    journal = Journal(out / JOURNAL)
 
-    def finished(run: RunSpec) -> bool:
-        row = journal.rows.get(run.key)
-        return row is not None and (row["status"] == "ok" or not retry_failed)
+    def pending(journal: Journal) -> list[RunSpec]:
+        def finished(run: RunSpec) -> bool:
+            row = journal.rows.get(run.key)
+            return row is not None and (row["status"] == "ok" or not retry_failed)
+        return [r for r in runs if not finished(r)]
 
-    todo = [r for r in runs if not finished(r)]
-    skipped = len(runs) - len(todo)
-    if skipped:
-        log.info("%s: %d of %d runs already finished, skipped", out, skipped, len(runs))
     info = {"executor": "serial" if workers == 0 else (scheduler or "LocalCluster")}
     interrupted = False
     with ExitStack() as stack:
         client = None
-        if todo and workers != 0:  # connect before writing anything: a bad address leaves no files
+        # connect before writing anything (a bad address leaves no files), and
+        # only if there is something to run
+        if pending(Journal(out / JOURNAL)) and workers != 0:
             client = stack.enter_context(dask_client(scheduler, workers, connect_timeout))
             info["workers"] = len(client.nthreads())
             info["threads"] = sum(client.nthreads().values())
         prepare_out(out)
+        stack.enter_context(_exclusive(out))
+        journal = Journal(out / JOURNAL)  # again, under the lock
+        todo = pending(journal)
+        skipped = len(runs) - len(todo)
+        if skipped:
+            log.info("%s: %d of %d runs already finished, skipped", out, skipped, len(runs))
         base.write(out / "config.toml")
         for j, vcfg in variants.items():
             (out / variant_file(j)).write_text(vcfg.to_toml())

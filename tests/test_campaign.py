@@ -26,7 +26,7 @@ from clutch_ilc.cli import main
 from clutch_ilc.commands.campaign import ProgressDisplay, parse_seeds, rerun_argv
 from clutch_ilc.config import load_config
 from firmware_sim.settings import VARIANT_FACTORS, PlantSettings, plant_variant
-from ilc_core.errors import ConfigError
+from ilc_core.errors import ConfigError, OutputError
 
 ITER = 12
 
@@ -141,8 +141,12 @@ def test_plan_keys_and_hash(base):
     for other in (_spec(variants=3, seeds=(0, 4), spread=0.04), _spec(variants=3, seeds=(0, 4), campaign_seed=1),
                   _spec(variants=3, seeds=(0, 4), iterations=ITER + 1), _spec(variants=3, seeds=(0, 4), kernel="q")):
         assert cp.plan_runs(other, base)[0][0].config_hash != r.config_hash
-    tuned = base.with_values("plead", L=0.3)
-    assert cp.plan_runs(spec, tuned)[0][0].config_hash != r.config_hash
+    # a law's own settings change its rows' keys, not the other laws'
+    tuned, _ = cp.plan_runs(spec, base.with_values("plead", L=0.3))
+    for old, new in zip(runs, tuned):
+        assert (old.config_hash != new.config_hash) == (old.method == "plead")
+    assert cp.law_section("proposed-literal", base.to_dict()) == "proposed"
+    assert cp.law_section("norm-optimal", {"norm_optimal": {}}) == "norm_optimal"
 
 
 @pytest.mark.parametrize("kw, word", [(dict(variants=0), "--variants"), (dict(seeds=()), "--seeds"),
@@ -247,17 +251,19 @@ def test_local_cluster_rows_equal_serial_rows_and_failures_are_recorded(base, tm
 
 @pytest.fixture
 def scheduler_on_loopback():
-    """A Dask scheduler and one worker as separate processes on 127.0.0.1,
-    stopped by pid at the end; both also stop by themselves if orphaned."""
+    """A Dask scheduler and one worker as separate processes, every port of
+    both on 127.0.0.1; stopped by pid at the end, and both also stop by
+    themselves if orphaned (idle / death timeouts)."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     dask = [sys.executable, "-m", "dask"]
     procs = [subprocess.Popen([*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard", "--idle-timeout", "300"],
+                               "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--idle-timeout", "300"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         procs.append(subprocess.Popen([*dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                       "--no-nanny", "--no-dashboard", "--death-timeout", "60"],
+                                       "--no-nanny", "--no-dashboard", "--dashboard-address", "127.0.0.1:0",
+                                       "--death-timeout", "60"],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         yield address
     finally:
@@ -355,6 +361,14 @@ def test_failed_runs_are_kept_unless_retried(base, tmp_path, monkeypatch):
     result = cp.run_campaign(spec, base, out, workers=0, plots=False, retry_failed=True)
     assert computed == [run.key] and result.rows[0]["status"] == "ok"
     assert cp.read_rows(out)[0]["status"] == "ok"
+
+
+def test_two_campaigns_cannot_write_one_folder(base, tmp_path):
+    out = cp.prepare_out(tmp_path / "camp")
+    with cp._exclusive(out):
+        with pytest.raises(OutputError, match="another campaign is writing"):
+            cp.run_campaign(_spec(variants=1, methods=("plead",), iterations=2), base, out, workers=0)
+    assert not (out / cp.JOURNAL).exists()
 
 
 # ------------------------------------------- outputs, and one row rerun alone
