@@ -251,6 +251,22 @@ def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> dict
     return extra
 
 
+def _print_bus(summary: dict) -> None:
+    """The trial path, and in real time the tick-period jitter and deadline misses."""
+    path = summary.get("trial_path", {})
+    if path.get("path") != "bus":
+        return
+    print(f"bus: {path['interface']}:{path['channel']}, ECU {path['ecu']}, {path['mode']}"
+          + ("" if path.get("bench_truth", True) else ", no bench truth: metrics from the measured torque"))
+    if path.get("mode") != "realtime":
+        return
+    for name, t in summary.get("bus_timing", {}).items():
+        j = t["period_jitter_ms"]
+        misses = "n/a" if t["deadline_misses"] is None else t["deadline_misses"]
+        print(f"  {name}: period jitter median {j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms; "
+              f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)")
+
+
 def format_table(summary: dict) -> str:
     rows = [f"{'method':<18} {'converged max [N m]':>20} {'final RMSE [N m]':>17} {'monotonic':>10} "
             f"{'roughness [mA]':>15}"]
@@ -265,6 +281,7 @@ def run_learn(args) -> int:
     out = _prepare_out(args.out)
     summary = _run(cfg, [args.method], out, args)
     print(format_table(summary))
+    _print_bus(summary)
     figs = "" if args.no_plots else " and fig_*.png"
     print(f"wrote {out}/summary.json, config.toml, run.json, {args.method}/{figs}")
     return 0
@@ -281,6 +298,7 @@ def run_compare(args) -> int:
     summary = _run(cfg, methods, out, args)
     print(f"seed {summary['seed']}, {summary['iterations']} trials, sigma_w {summary['sigma_w']} N m")
     print(format_table(summary))
+    _print_bus(summary)
     figs = "" if args.no_plots else " and fig_*.png"
     print(f"wrote {out}/summary.json, config.toml, run.json, per-method folders{figs}")
     return 0
