@@ -29,10 +29,22 @@ Behaviour (SPEC §8.3):
 - After tick N-1: `done` and 0 mA held.  `ECU_Status` every 10 ms and on every
   change of state, trial or fault.
 
-E2E rule of this node (SPEC §8.2 leaves it to the node): a frame whose CRC
-fails is dropped and counted; a counter jump or repeat is accepted (a TCU that
-restarts begins again at any counter) and counted.  The stricter supervision
-with timeouts and a safe state is a later issue's.
+Supervision (can_bridge.supervision, thresholds there and below):
+
+- `TCU_ClutchCmd`: a frame with a failed CRC, wrong DLC, out-of-range value,
+  repeated counter or a counter jump of more than 2 is not applied (counted as
+  rejected).  During a trial, 3 such frames in a row, or no valid command for
+  `CMD_TIMEOUT_TICKS` ticks in real time (`LOCKSTEP_CMD_TIMEOUT_S` in
+  lockstep), put the ECU into `safe_state`: 0 mA (clutch open) at once,
+  `Status_Fault` cmd_invalid or cmd_timeout, reported at once; it leaves the
+  safe state only on a new `start`.  Reaction time in real time: 0 mA at the
+  latest `CMD_TIMEOUT_TICKS` + 1 ticks after the last valid command.
+- `TCU_TrialCtrl`: the same frame checks, except that a counter jump is
+  accepted (a TCU that restarts begins again at any counter); a repeated
+  counter is refused, so a duplicated `start` does not restart the trial.
+- Lockstep, a command for the tick just answered (the TCU resends when an
+  answer was lost): not applied, counted, and the stored answer of that tick
+  is sent again, so a lost frame costs a retry, not a trial.
 
 Physical values beyond the DBC range are saturated, as a sensor saturates.
 """
@@ -44,10 +56,15 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from can_bridge import Codec
+from can_bridge.supervision import MessageSupervisor, SupervisionSettings
 
 log = logging.getLogger(__name__)
 
 STATUS_PERIOD_S = 0.010
+#: real time: ticks without a valid TCU_ClutchCmd before the safe state
+CMD_TIMEOUT_TICKS = 5
+#: lockstep: seconds without a valid TCU_ClutchCmd before the safe state (SPEC §8.3's 2 s)
+LOCKSTEP_CMD_TIMEOUT_S = 2.0
 
 CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
                                   "TCU_TrialCtrl", "ECU_Status")
@@ -65,6 +82,7 @@ class EcuCounters:
     deadline_misses: int = 0
     dropped_frames: Counter = field(default_factory=Counter)  # by decode status
     counter_jumps: int = 0
+    safe_states: int = 0
 
 
 class EcuNode:
@@ -103,6 +121,10 @@ class EcuNode:
         self.tick_lateness: list[float] = []
         self._cmd_mod = self.codec.tick_modulus(CMD)
         self._next_status = self.clock.now()
+        self._sup_cmd = MessageSupervisor(CMD, CMD_TIMEOUT_TICKS * self.Ts if self.realtime
+                                          else LOCKSTEP_CMD_TIMEOUT_S)
+        self._sup_ctrl = MessageSupervisor(CTRL, None, SupervisionSettings(max_counter_step=15))
+        self._last_answer: tuple | None = None  # lockstep: (k, meas frame values, bench frame values)
         lim = self.codec.signal_range
         self._torque_lim = lim(MEAS, "ClutchMeas_Torque")
         self._true_lim = lim(BENCH, "Bench_TorqueTrue")
@@ -148,8 +170,11 @@ class EcuNode:
             self.poll()
 
     def poll(self) -> None:
-        """Do what the clock has made due: real-time ticks, the periodic status."""
+        """Do what the clock has made due: the command timeout, real-time ticks,
+        the periodic status."""
         now = self.clock.now()
+        if self.state == "running" and self._sup_cmd.poll(now) == "invalid":
+            self._safe_state("cmd_timeout" if self._sup_cmd.reason == "timeout" else "cmd_invalid")
         if self.realtime:
             while self.state == "running" and now >= self._t0 + self.next_tick * self.Ts:
                 self._realtime_tick(now)
@@ -158,21 +183,29 @@ class EcuNode:
 
     # ---- frames in ---------------------------------------------------------
     def handle(self, msg) -> None:
-        """One received frame; anything not for this node is ignored."""
+        """One received frame; anything not for this node is ignored, anything
+        that fails supervision is counted and never reaches the plant."""
         d = self.codec.decode(msg)
         if d.name not in (CMD, CTRL):
             if d.name is None:  # not a frame of the DBC: foreign, error or remote frame
                 self.counters.dropped_frames[d.status] += 1
             return
+        now = self.clock.now()
         if d.status == "counter":
             self.counters.counter_jumps += 1
-        elif not d.ok:
-            self.counters.dropped_frames[d.status] += 1
-            return
         if d.name == CTRL:
+            if not self._sup_ctrl.check(d, now):
+                self.counters.dropped_frames[self._sup_ctrl.refusal(d)] += 1
+                return
             self._trial_ctrl(d.signals)
-        else:
-            self._command(d.signals)
+            return
+        if not self._sup_cmd.check(d, now):
+            self.counters.dropped_frames[self._sup_cmd.refusal(d)] += 1
+            self._reject()
+            if self.state == "running" and self._sup_cmd.state == "invalid":
+                self._safe_state("cmd_invalid")
+            return
+        self._command(d.signals)
 
     def _trial_ctrl(self, s: dict) -> None:
         request = s.get("TrialCtrl_Request")
@@ -186,7 +219,8 @@ class EcuNode:
         elif request == "abort":
             self._pending = None
             self.current_ma = 0.0
-            self._set_state("idle")
+            if self.state != "safe_state":  # left only on a new start
+                self._set_state("idle")
         elif request == "idle":
             if self.state == "done":
                 self._set_state("idle")
@@ -199,7 +233,10 @@ class EcuNode:
         self.current_ma = 0.0
         self._pending = None
         self.tick_lateness = []
+        self._last_answer = None
+        self.fault = "none"
         self._t0 = self.clock.now() + self.Ts
+        self._sup_cmd.restart(self.clock.now())
         self.counters.trials_started += 1
         self.trial = trial
         self.state = "running"
@@ -208,6 +245,11 @@ class EcuNode:
     def _command(self, s: dict) -> None:
         current = float(s["ClutchCmd_Current"])
         tick_raw = int(s["ClutchCmd_Tick"])
+        if not self.realtime and self._last_answer is not None and self.state in ("running", "done") \
+                and tick_raw == self._last_answer[0] % self._cmd_mod:
+            self._reject()  # the TCU lost our answer and asks again: repeat it, apply nothing
+            self._send_answer(*self._last_answer)
+            return
         if self.state != "running":
             self._reject()
             return
@@ -251,17 +293,30 @@ class EcuNode:
 
     def _sample_and_integrate(self, k: int, current: float) -> None:
         sample = self.plant.step(current)
-        send = self.bus.send
-        enc = self.codec.encode
-        send(enc(MEAS, {"ClutchMeas_Torque": _clip(sample.torque_meas, self._torque_lim),
-                        "ClutchMeas_Tick": k}))
+        meas = {"ClutchMeas_Torque": _clip(sample.torque_meas, self._torque_lim), "ClutchMeas_Tick": k}
+        bench = {"Bench_TorqueTrue": _clip(sample.torque_true, self._true_lim),
+                 "Bench_PistonPos": _clip(sample.piston_pos, self._pos_lim), "Bench_Tick": k}
+        self._last_answer = (k, meas, bench)
+        self._send_answer(k, meas, bench)
+
+    def _send_answer(self, k: int, meas: dict, bench: dict) -> None:
+        self.bus.send(self.codec.encode(MEAS, meas))
         if self.send_bench_truth:
-            send(enc(BENCH, {"Bench_TorqueTrue": _clip(sample.torque_true, self._true_lim),
-                             "Bench_PistonPos": _clip(sample.piston_pos, self._pos_lim),
-                             "Bench_Tick": k}))
+            self.bus.send(self.codec.encode(BENCH, bench))
+
+    def _safe_state(self, reason: str) -> None:
+        """Clutch open (0 mA) at once; left only on a new start."""
+        self.current_ma = 0.0
+        self._pending = None
+        self._sup_cmd.disarm()
+        self.fault = reason
+        self.counters.safe_states += 1
+        log.warning("trial %d: safe state (%s) at tick %d", self.trial, reason, self.next_tick)
+        self._set_state("safe_state")
 
     def _finish(self) -> None:
         self.current_ma = 0.0
+        self._sup_cmd.disarm()
         self.counters.trials_done += 1
         self._set_state("done")
 

@@ -199,3 +199,99 @@ def test_realtime_ticks_on_the_clock_count_deadline_misses(rig):
     assert [f.signals["ClutchMeas_Tick"] for f in frames if f.name == "ECU_ClutchMeas"] == [0, 1, 2, 3]
     s = statuses(frames)[-1]
     assert (s["Status_State"], s["Status_DeadlineMisses"]) == ("done", 2)
+
+
+# ---- supervision and the safe state (issue 8) ----
+
+from firmware_sim.ecu_node import CMD_TIMEOUT_TICKS, LOCKSTEP_CMD_TIMEOUT_S  # noqa: E402
+
+
+def test_realtime_command_stream_cut_gives_0_ma_within_the_reaction_time(rig):
+    node = rig.make(realtime=True)
+    start(rig, node, ticks=400)
+    for k in range(10):
+        cmd(rig, node, k, 300.0)
+        rig.clock.advance(0.001)
+        node.poll()
+    assert node.state == "running" and node.current_ma == 300.0
+    last_valid = rig.clock.now()
+    while node.state == "running":
+        rig.clock.advance(0.001)
+        node.poll()
+        assert rig.clock.now() - last_valid <= (CMD_TIMEOUT_TICKS + 1) * 0.001 + 1e-9
+    assert (node.state, node.fault, node.current_ma) == ("safe_state", "cmd_timeout", 0.0)
+    s = statuses(rig.frames())[-1]
+    assert (s["Status_State"], s["Status_Fault"]) == ("safe_state", "cmd_timeout")
+    ticks_before = node.next_tick
+    cmd(rig, node, ticks_before)                  # commands no longer apply
+    rig.clock.advance(0.005)
+    node.poll()
+    assert node.next_tick == ticks_before and node.current_ma == 0.0
+    rig.send("TCU_TrialCtrl", TrialCtrl_Request="abort", TrialCtrl_Trial=1, TrialCtrl_Ticks=0)
+    node.service()
+    assert node.state == "safe_state"             # only a new start leaves it
+    start(rig, node, trial=2, ticks=400)
+    assert (node.state, node.fault) == ("running", "none")
+
+
+def test_lockstep_command_timeout_is_two_seconds(rig):
+    node = rig.make()
+    start(rig, node, ticks=400)
+    cmd(rig, node, 0)
+    rig.clock.advance(LOCKSTEP_CMD_TIMEOUT_S - 0.01)
+    node.poll()
+    assert node.state == "running"
+    rig.clock.advance(0.02)
+    node.poll()
+    assert (node.state, node.fault) == ("safe_state", "cmd_timeout")
+
+
+def _bad_cmd(rig, node, tick):
+    msg = rig.codec.encode("TCU_ClutchCmd", {"ClutchCmd_Current": 185.0, "ClutchCmd_Tick": tick})
+    msg.data[2] ^= 0x10
+    rig.tcu_bus.send(msg)
+    node.service()
+
+
+def test_three_invalid_commands_in_a_row_give_the_safe_state_two_do_not(rig):
+    node = rig.make()
+    start(rig, node, ticks=400)
+    _bad_cmd(rig, node, 0)
+    _bad_cmd(rig, node, 0)
+    cmd(rig, node, 0)
+    assert node.state == "running" and node.next_tick == 1
+    for _ in range(3):
+        _bad_cmd(rig, node, 1)
+    assert (node.state, node.fault, node.current_ma) == ("safe_state", "cmd_invalid", 0.0)
+    assert node.next_tick == 1  # no refused frame ever reached the plant
+
+
+def test_a_duplicated_start_does_not_restart_the_trial(rig):
+    node = rig.make()
+    msg = rig.codec.encode("TCU_TrialCtrl", {"TrialCtrl_Request": "start", "TrialCtrl_Trial": 1,
+                                             "TrialCtrl_Ticks": 400})
+    rig.tcu_bus.send(msg)
+    node.service()
+    for k in range(3):
+        cmd(rig, node, k)
+    rig.tcu_bus.send(msg)  # the same frame again: same counter
+    node.service()
+    assert node.next_tick == 3 and node.counters.dropped_frames["counter_repeated"] == 1
+
+
+def test_lockstep_repeats_the_answer_to_a_resent_command(rig):
+    node = rig.make()
+    start(rig, node, ticks=10)
+    rig.frames()
+    cmd(rig, node, 0, 200.0)
+    first = [(f.name, f.signals) for f in rig.frames()]
+    tick_before = rig.plant.tick_index
+    cmd(rig, node, 0, 200.0)  # the answer was lost: the TCU asks again
+    again = [(f.name, f.signals) for f in rig.frames()]
+    assert [n for n, _ in again] == ["ECU_ClutchMeas", "ECU_BenchTruth"]
+    def values(frames):  # a new transmission: new counter and CRC, the same values
+        return [{k: v for k, v in s.items() if not k.endswith(("_Counter", "_CRC"))} for _, s in frames]
+
+    assert values(again) == values(first)
+    assert again[0][1]["ClutchMeas_Counter"] == (first[0][1]["ClutchMeas_Counter"] + 1) % 16
+    assert rig.plant.tick_index == tick_before and node.next_tick == 1 and node.trial_rejected == 1

@@ -1,0 +1,97 @@
+"""E2E supervision of one received message (models: the AUTOSAR E2E state
+machine; opendbc's parser, where a frame with a bad counter or checksum never
+updates a value and a timeout is a multiple of the period).
+
+Per frame, `check(decoded, now)` says whether its values may be used:
+
+- refused: a failed CRC (wrong Data ID included: it fails the CRC), a wrong
+  DLC, a value outside the DBC range, an undecodable frame, a repeated counter
+  (step 0), or a counter that jumps by more than `max_counter_step` (step 2 =
+  one frame lost: accepted);
+- accepted otherwise, including the very first frame (any counter).
+
+Per message, a state: "no_data" (nothing valid since `restart`), "valid", or
+"invalid": entered after `invalid_after` refused frames in a row, or when no
+accepted frame came for `timeout_s` (`poll(now)`); left after `valid_after`
+accepted frames in a row.  A refused frame is never used, whatever the state.
+The node decides what a state means (the ECU's safe state, the TCU's abort).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: decode statuses whose frame is not to be used (can_bridge.codec.STATUSES)
+REFUSED = frozenset({"bad_crc", "bad_dlc", "out_of_range", "undecodable", "remote", "error_frame"})
+
+
+@dataclass(frozen=True)
+class SupervisionSettings:
+    """Thresholds of `MessageSupervisor` (stated here, tested in tests/test_supervision.py).
+
+    max_counter_step : largest accepted alive-counter step (1 = in sequence;
+        2 accepts one lost frame in between).
+    invalid_after : refused frames in a row that make the message invalid.
+    valid_after : accepted frames in a row that make an invalid message valid again.
+    """
+
+    max_counter_step: int = 2
+    invalid_after: int = 3
+    valid_after: int = 3
+
+
+class MessageSupervisor:
+    """Supervision of one message; `timeout_s` None = no timeout (event messages)."""
+
+    def __init__(self, name: str, timeout_s: float | None, settings: SupervisionSettings = SupervisionSettings()):
+        self.name, self.timeout_s, self.settings = name, timeout_s, settings
+        self.state = "no_data"
+        self.reason = None          # why it is invalid: "timeout" or the last refusal
+        self.refused = 0            # frames refused since creation
+        self._bad_run = self._good_run = 0
+        self._deadline = None
+
+    def restart(self, now: float) -> None:
+        """Supervise anew from `now` (e.g. a trial start): no data yet, timeout armed."""
+        self.state, self.reason = "no_data", None
+        self._bad_run = self._good_run = 0
+        self._deadline = None if self.timeout_s is None else now + self.timeout_s
+
+    def disarm(self) -> None:
+        """No timeout until the next `restart` (e.g. outside a trial)."""
+        self._deadline = None
+
+    def refusal(self, d) -> str | None:
+        """Why the frame `d` (a can_bridge Decoded) must not be used, or None."""
+        if d.status in REFUSED:
+            return d.status
+        if d.status == "counter":
+            step = d.counter_step
+            if step == 0:
+                return "counter_repeated"
+            if step is not None and step > self.settings.max_counter_step:
+                return "counter_jump"
+        return None
+
+    def check(self, d, now: float) -> bool:
+        """Account for frame `d` of this message at `now`; True if its values may be used."""
+        why = self.refusal(d)
+        if why is not None:
+            self.refused += 1
+            self._good_run = 0
+            self._bad_run += 1
+            if self._bad_run >= self.settings.invalid_after:
+                self.state, self.reason = "invalid", why
+            return False
+        self._bad_run = 0
+        self._good_run += 1
+        if self._deadline is not None:
+            self._deadline = now + self.timeout_s
+        if self.state == "no_data" or (self.state == "invalid" and self._good_run >= self.settings.valid_after):
+            self.state, self.reason = "valid", None
+        return True
+
+    def poll(self, now: float) -> str:
+        """The state at `now`, after the timeout check."""
+        if self._deadline is not None and now > self._deadline and self.state != "invalid":
+            self.state, self.reason = "invalid", "timeout"
+        return self.state
