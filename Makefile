@@ -19,7 +19,7 @@ $(STAMP): $(SOURCES)
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/clutch-ilc compare --interface virtual --out $(DEMO_OUT)
+	$(VENV)/bin/clutch-ilc compare --interface virtual --force --out $(DEMO_OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -20,11 +20,28 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from ilc_core.errors import DivergenceError, ShapeError
+from ilc_core.errors import ClutchIlcError, DivergenceError, ShapeError
 
 from .metrics import converged_max_error, input_roughness, is_monotonic, tracking_errors
 
 log = logging.getLogger(__name__)
+
+#: a trial discarded this many times in a row stops the run (its checkpoint intact)
+MAX_CONSECUTIVE_DISCARDS = 5
+
+
+class TrialDiscarded(ClutchIlcError):
+    """Raised by a trial source for a trial that must not be learned from
+    (bus faults, a safe state, too many bad samples); `reason` is a short key.
+    The loop repeats the trial with the same input and trial number."""
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+class RunStopped(ClutchIlcError):
+    """The run cannot go on (the same trial discarded again and again)."""
 
 
 @dataclass
@@ -39,6 +56,8 @@ class StoredTrial:
     current: np.ndarray
     torque_meas: np.ndarray
     x_hat: np.ndarray
+    #: 1-based number of the trial (for laws whose step depends on the trial, e.g. beta_i)
+    number: int = 0
 
 
 class LearningLaw(Protocol):
@@ -65,6 +84,8 @@ class LearningResult:
     law: dict = field(default_factory=dict)
     #: "bench" (noise-free bench torque, SPEC §7) or "measured" (no bench truth)
     metrics_from: str = "bench"
+    #: trials discarded and repeated: {"trial": i, "reason": key}, in order
+    discarded: list[dict] = field(default_factory=list)
 
     @property
     def iterations(self) -> int:
@@ -84,6 +105,12 @@ class LearningResult:
             # per-trial diagnostics of the law (rho of paper §3 for the proposed law)
             "per_trial": {k: [d.get(k) for d in self.diagnostics]
                           for k in sorted({k for d in self.diagnostics for k in d})},
+            "discarded_trials": {
+                "count": len(self.discarded),
+                "by_reason": {r: sum(1 for d in self.discarded if d["reason"] == r)
+                              for r in sorted({d["reason"] for d in self.discarded})},
+                "trials": self.discarded,
+            },
         }
 
 
@@ -151,7 +178,11 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
                     u0: np.ndarray, iterations: int, *, snapshots: Sequence[int] | None = None,
                     on_trial: Callable[[int, float, float], None] | None = None,
                     diagnose: Callable[[StoredTrial], dict] | None = None,
-                    metrics_from: str = "bench") -> LearningResult:
+                    metrics_from: str = "bench",
+                    checkpoint: Callable[[LearningResult, int, np.ndarray], None] | None = None,
+                    resume: tuple[LearningResult, int, np.ndarray] | None = None,
+                    on_discard: Callable[[int, TrialDiscarded], None] | None = None,
+                    max_consecutive_discards: int = MAX_CONSECUTIVE_DISCARDS) -> LearningResult:
     """Run `iterations` trials of learning; returns per-trial metrics and snapshots.
 
     source : a trial source (`DirectTrials`, `bus_session.BusTrials`).
@@ -160,6 +191,13 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
     metrics_from : "bench" (SPEC §7: the noise-free bench torque) or
         "measured" (a HIL bench without bench truth: the measured torque,
         noise included, so the numbers are not comparable to SPEC §7's).
+    checkpoint(result, i, u_next) : called after trial i is complete and the
+        law has updated (u_next: the input of trial i+1; the input of trial i
+        itself after the last trial); what it writes lets `resume` go on.
+    resume : (result so far, trials done, u_next) from a checkpoint.
+    A trial the source discards (`TrialDiscarded`) is recorded, never
+    reaches the law, and is repeated; `max_consecutive_discards` in a row
+    raise `RunStopped`.
     """
     u = np.array(u0, dtype=float)
     if u.ndim != 1 or u.shape != np.shape(torque_ref):
@@ -167,10 +205,28 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
     keep = set(default_snapshots(iterations) if snapshots is None else snapshots)
     if metrics_from not in ("bench", "measured"):
         raise ValueError(f"metrics_from must be 'bench' or 'measured', got {metrics_from!r}")
-    result = LearningResult(method=law.name, t=None, u_initial=u.copy(), law=law.describe(),
-                            metrics_from=metrics_from)
-    for i in range(1, iterations + 1):
-        rec = source.run_trial(i, u)
+    if resume is not None:
+        result, done, u = resume
+        u = np.array(u, dtype=float)
+    else:
+        result = LearningResult(method=law.name, t=None, u_initial=u.copy(), law=law.describe(),
+                                metrics_from=metrics_from)
+        done = 0
+    i, in_a_row = done + 1, 0
+    while i <= iterations:
+        try:
+            rec = source.run_trial(i, u)
+        except TrialDiscarded as exc:
+            result.discarded.append({"trial": i, "reason": exc.reason})
+            in_a_row += 1
+            log.warning("%s trial %d discarded (%s): %s", law.name, i, exc.reason, exc)
+            if on_discard is not None:
+                on_discard(i, exc)
+            if in_a_row >= max_consecutive_discards:
+                raise RunStopped(f"{law.name}: trial {i} discarded {in_a_row} times in a row (last: {exc}); "
+                                 f"trials 1..{i - 1} are kept") from None
+            continue
+        in_a_row = 0
         x_hat = rec.x_hat
         if result.t is None:
             result.t = np.asarray(rec.t, dtype=float)
@@ -179,7 +235,8 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
             raise DivergenceError(f"{law.name}: trial {i} produced non-finite signals")
         result.rmse_nm.append(rmse)
         result.max_error_nm.append(mx)
-        stored = StoredTrial(current=u.copy(), torque_meas=np.asarray(rec.torque_meas, float), x_hat=x_hat)
+        stored = StoredTrial(current=u.copy(), torque_meas=np.asarray(rec.torque_meas, float), x_hat=x_hat,
+                             number=i)
         if diagnose is not None:
             result.diagnostics.append(diagnose(stored))
         if i in keep:
@@ -197,5 +254,8 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
         if i < iterations:
             u = np.asarray(law.update(stored), dtype=float)
         log.debug("%s trial %d: rmse %.3f max %.3f", law.name, i, rmse, mx)
+        if checkpoint is not None:
+            checkpoint(result, i, u)
+        i += 1
     result.u_final = u.copy()
     return result

@@ -10,6 +10,17 @@ answer.  In real time it sends the command of tick k+1 as soon as the
 measurement of tick k is in, and records when each measurement arrived, so a
 run reports its tick-period jitter.
 
+Supervision (can_bridge.supervision): a measurement, bench-truth or status
+frame that fails its checks is never used.  A trial is given up, the ECU told
+`abort`, and `TrialAborted` raised (a `TrialDiscarded`: the learning loop repeats the trial) when:
+the ECU reports `safe_state`/`fault` or leaves the trial; in real time
+`ECU_ClutchMeas` turns invalid (3 refused in a row) or times out
+(`MEAS_TIMEOUT_TICKS` ticks without a valid one); in lockstep no answer comes
+for `answer_timeout_s` (2 s) in spite of the retries; or the trial has more bad
+ticks than the budget (`SampleBudget`).  In lockstep a command whose answer
+does not come within `retry_s` is sent again (our ECU repeats its answer;
+another ECU may not, so after `max_retries` the tick counts as missing).
+
 `pump`, when given, is called before every wait on the bus: the in-process
 ECU's `service()` in a single-threaded lockstep run (deterministic, and twice
 as fast as two threads handing frames over).
@@ -27,7 +38,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from can_bridge import Codec
+from can_bridge.supervision import MessageSupervisor, SupervisionSettings
 from ilc_core.errors import ClutchIlcError
+
+from .learning import TrialDiscarded
 
 log = logging.getLogger(__name__)
 
@@ -35,14 +49,49 @@ CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchT
                                   "TCU_TrialCtrl", "ECU_Status")
 #: how long a lockstep TCU waits for an expected answer before giving up (SPEC §8.3)
 ANSWER_TIMEOUT_S = 2.0
+#: lockstep: resend a command whose answer did not come within this [s], at most MAX_RETRIES times
+RETRY_S = 0.02
+MAX_RETRIES = 3
+#: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
+MEAS_TIMEOUT_TICKS = 5
 
 
 class BusError(ClutchIlcError):
     """The bus or the node on the other end did not do what SPEC §8 says."""
 
 
-class BusTimeout(BusError, TimeoutError):
+class TrialAborted(BusError, TrialDiscarded):
+    """A trial given up on the bus (the ECU was told abort); `reason` is a short key."""
+
+
+class BusTimeout(TrialAborted, TimeoutError):
     """No expected answer in time."""
+
+    def __init__(self, message: str, reason: str = "timeout"):
+        super().__init__(message, reason)
+
+
+@dataclass(frozen=True)
+class SampleBudget:
+    """How many bad ticks a trial may have and still be learned from.
+
+    A tick is bad when its measurement (or, where expected, its bench truth)
+    never came or failed its checks; each ECU deadline miss (a tick run on the
+    held current, real time) counts as one more.  A trial is kept when it has
+    at most `max_bad` bad ticks, no two adjacent; its missing samples are then
+    bridged by the mean of the two neighbours (the last one held at the ends).
+    """
+
+    max_bad: int = 4
+
+
+def bridge(values: np.ndarray, bad: np.ndarray) -> None:
+    """Fill `values[bad]` in place: mean of the neighbours, the neighbour at the ends."""
+    n = values.shape[0]
+    for k in np.flatnonzero(bad):
+        left = values[k - 1] if k > 0 else values[k + 1]
+        right = values[k + 1] if k + 1 < n else values[k - 1]
+        values[k] = 0.5 * (left + right)
 
 
 @dataclass
@@ -69,6 +118,8 @@ class BusTrial:
     spool_pos: np.ndarray
     arrival_s: np.ndarray
     missing: int = 0
+    bad_ticks: int = 0
+    retries: int = 0
     ecu_deadline_misses: int | None = None
     ecu_rejected_cmds: int | None = None
     has_bench_truth: bool = True
@@ -90,7 +141,9 @@ class TcuNode:
 
     def __init__(self, bus, clock, observer, *, Ts: float, codec: Codec | None = None,
                  realtime: bool = False, expect_bench_truth: bool = True,
-                 answer_timeout_s: float = ANSWER_TIMEOUT_S, pump=None):
+                 answer_timeout_s: float = ANSWER_TIMEOUT_S, pump=None,
+                 budget: SampleBudget = SampleBudget(), retry_s: float = RETRY_S,
+                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS):
         self.bus, self.clock, self.observer = bus, clock, observer
         self.Ts = float(Ts)
         self.codec = codec if codec is not None else Codec()
@@ -98,6 +151,9 @@ class TcuNode:
         self.expect_bench_truth = bool(expect_bench_truth)
         self.answer_timeout_s = float(answer_timeout_s)
         self.pump = pump
+        self.budget, self.retry_s, self.max_retries = budget, float(retry_s), int(max_retries)
+        self._sup_meas = MessageSupervisor(MEAS, meas_timeout_ticks * self.Ts if realtime else None)
+        self._sup_status = MessageSupervisor(STATUS, None, SupervisionSettings(max_counter_step=15))
         self.ecu_status: dict | None = None   # signals of the last valid ECU_Status
         self.dropped: dict[str, int] = {}
         self._meas_mod = self.codec.tick_modulus(MEAS)
@@ -121,23 +177,39 @@ class TcuNode:
             self.clock.sleep_until(t0 + timeout)  # a test's manual clock moves on too
         return msg
 
-    def _next(self, deadline: float, what: str):
-        """The next decoded frame of the ECU, or BusTimeout at `deadline`."""
+    def _next(self, deadline: float, what: str, *, quiet_until: float | None = None):
+        """The next decoded frame of the ECU that passed its checks, or BusTimeout
+        at `deadline`; None at `quiet_until` (a lockstep retry is due)."""
         while True:
-            remaining = deadline - self.clock.now()
+            now = self.clock.now()
+            if quiet_until is not None and now >= quiet_until and now < deadline:
+                return None
+            remaining = deadline - now
             if remaining <= 0:
                 raise BusTimeout(f"no {what} from the ECU within {self.answer_timeout_s:g} s "
                                  f"({self._where})")
+            if quiet_until is not None:
+                remaining = min(remaining, max(quiet_until - now, 0.0))
             msg = self._recv(min(remaining, 0.1))
             if msg is None:
                 continue
             d = self.codec.decode(msg)
-            if d.name == STATUS and d.status in ("ok", "counter"):
+            if d.name == STATUS:
+                if not self._sup_status.check(d, self.clock.now()):
+                    self._count(self._sup_status.refusal(d))
+                    continue
                 self.ecu_status = d.signals
-            elif d.status not in ("ok", "counter") and d.name in (MEAS, BENCH, STATUS):
-                self.dropped[d.status] = self.dropped.get(d.status, 0) + 1
+            elif d.name == MEAS:
+                if not self._sup_meas.check(d, self.clock.now()):
+                    self._count(self._sup_meas.refusal(d))
+                    continue
+            elif d.name == BENCH and d.status != "ok":
+                self._count(d.status)
                 continue
             return d
+
+    def _count(self, why: str) -> None:
+        self.dropped[why] = self.dropped.get(why, 0) + 1
 
     def wait_for_ecu(self, timeout_s: float) -> dict:
         """Block until a valid `ECU_Status` arrives (SPEC §8.3 start-up); its signals."""
@@ -158,8 +230,9 @@ class TcuNode:
     def _check_status(self, trial: int, d) -> None:
         s = d.signals
         if s["Status_State"] in ("idle", "safe_state", "fault") or s["Status_Trial"] != trial:
-            raise BusError(f"the ECU left trial {trial}: state {s['Status_State']}, trial "
-                           f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})")
+            reason = f"ecu_{s['Status_State']}" + (f"_{s['Status_Fault']}" if s["Status_Fault"] != "none" else "")
+            raise TrialAborted(f"the ECU left trial {trial}: state {s['Status_State']}, trial "
+                                 f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
 
     # ---- a trial -----------------------------------------------------------
     def start_trial(self, trial: int, n_ticks: int) -> None:
@@ -183,6 +256,7 @@ class TcuNode:
                        spool_pos=np.full(n, np.nan), arrival_s=np.full(n, np.nan),
                        has_bench_truth=self.expect_bench_truth)
         self.observer.reset()
+        self._sup_meas.restart(self.clock.now() + self.Ts)
         try:
             if self.realtime:
                 self._realtime(trial, u, out)
@@ -202,32 +276,65 @@ class TcuNode:
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
+        self._apply_budget(trial, out)
         return out
+
+    def _apply_budget(self, trial: int, out: BusTrial) -> None:
+        """Keep the trial (bridging its few bad samples) or raise TrialAborted."""
+        bad = ~np.isfinite(out.torque_meas)
+        if out.has_bench_truth:
+            bad |= ~np.isfinite(out.torque_true)
+        misses = out.ecu_deadline_misses or 0
+        out.bad_ticks = int(bad.sum()) + misses
+        if out.bad_ticks > self.budget.max_bad:
+            raise TrialAborted(f"trial {trial}: {int(bad.sum())} bad samples and {misses} deadline misses, "
+                                 f"more than the budget of {self.budget.max_bad}", "bad_samples")
+        if np.any(bad[1:] & bad[:-1]):
+            raise TrialAborted(f"trial {trial}: two adjacent bad samples", "adjacent_bad_samples")
+        for arr in (out.torque_meas, out.torque_true, out.piston_pos):
+            if np.any(np.isfinite(arr)):
+                bridge(arr, ~np.isfinite(arr))
 
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         send, enc, step = self.bus.send, self.codec.encode, self.observer.step
         x = np.array(self.observer.x_hat0, dtype=float)
         bench = self.expect_bench_truth
         mmod, bmod = self._meas_mod, self._bench_mod
+        last_y = np.nan
         for k in range(u.shape[0]):
             self._where = f"trial {trial}, tick {k}"
-            send(enc(CMD, {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}))
+            cmd = {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}
+            send(enc(CMD, cmd))
             deadline = self.clock.now() + self.answer_timeout_s
+            retry_at = self.clock.now() + self.retry_s
+            retries = 0
             got_meas, got_bench = False, not bench
             while not (got_meas and got_bench):
-                d = self._next(deadline, "ECU_BenchTruth" if got_meas else "ECU_ClutchMeas")
-                if d.name == MEAS and not got_meas and d.signals["ClutchMeas_Tick"] == k % mmod:
+                d = self._next(deadline, "ECU_BenchTruth" if got_meas else "ECU_ClutchMeas", quiet_until=retry_at)
+                if d is None:  # the answer is late: ask again, or give the tick up
+                    if retries >= self.max_retries:
+                        break
+                    retries += 1
+                    out.retries += 1
+                    send(enc(CMD, cmd))
+                    retry_at = self.clock.now() + self.retry_s
+                elif d.name == MEAS and not got_meas and d.signals["ClutchMeas_Tick"] == k % mmod:
                     out.torque_meas[k] = d.signals["ClutchMeas_Torque"]
                     out.arrival_s[k] = self.clock.now()
                     got_meas = True
-                elif d.name == BENCH and got_meas and not got_bench and d.signals["Bench_Tick"] == k % bmod:
+                elif d.name == BENCH and not got_bench and d.signals["Bench_Tick"] == k % bmod:
                     out.torque_true[k] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[k] = d.signals["Bench_PistonPos"]
                     got_bench = True
                 elif d.name == STATUS:
                     self._check_status(trial, d)
+            y = out.torque_meas[k]
+            if not got_meas:  # the budget decides about the trial; the observer holds the last y
+                out.missing += 1
+                y = last_y if np.isfinite(last_y) else 0.0
             out.x_hat[k] = x
-            x = step(u[k], out.torque_meas[k])
+            x = step(u[k], y)
+            last_y = y
 
     def _realtime(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         n = u.shape[0]
@@ -239,7 +346,14 @@ class TcuNode:
         last_y = np.nan
         while k_next < n:
             self._where = f"trial {trial}, tick {k_next} (real time)"
-            d = self._next(self.clock.now() + self.answer_timeout_s, "ECU_ClutchMeas")
+            if self._sup_meas.poll(self.clock.now()) == "invalid":
+                why = self._sup_meas.reason
+                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas {'timed out' if why == 'timeout' else 'invalid'} "
+                                     f"at tick {k_next}", f"meas_{why}")
+            now = self.clock.now()
+            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas", quiet_until=now + self.Ts)
+            if d is None:  # nothing for a tick: look at the supervision again
+                continue
             if d.name == MEAS:
                 k = k_next + (d.signals["ClutchMeas_Tick"] - k_next) % mmod
                 if k >= n:

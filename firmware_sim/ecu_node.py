@@ -83,6 +83,8 @@ class EcuCounters:
     dropped_frames: Counter = field(default_factory=Counter)  # by decode status
     counter_jumps: int = 0
     safe_states: int = 0
+    #: deadline misses of each trial done, in order
+    misses_per_trial: list = field(default_factory=list)
 
 
 class EcuNode:
@@ -96,10 +98,13 @@ class EcuNode:
     realtime : False = lockstep (advance on commands), True = 1 kHz on the clock.
     send_bench_truth : send `ECU_BenchTruth` every tick (a simulated ECU does).
     codec : can_bridge.Codec (default: a new one on dbc/clutch.dbc).
+    cmd_timeout_ticks : real time: ticks without a valid command before the
+        safe state (default CMD_TIMEOUT_TICKS).
     """
 
     def __init__(self, bus, plant, clock, *, realtime: bool = False, send_bench_truth: bool = True,
-                 codec: Codec | None = None, status_period_s: float = STATUS_PERIOD_S):
+                 codec: Codec | None = None, status_period_s: float = STATUS_PERIOD_S,
+                 cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS):
         self.bus, self.plant, self.clock = bus, plant, clock
         self.realtime = bool(realtime)
         self.send_bench_truth = bool(send_bench_truth)
@@ -121,7 +126,7 @@ class EcuNode:
         self.tick_lateness: list[float] = []
         self._cmd_mod = self.codec.tick_modulus(CMD)
         self._next_status = self.clock.now()
-        self._sup_cmd = MessageSupervisor(CMD, CMD_TIMEOUT_TICKS * self.Ts if self.realtime
+        self._sup_cmd = MessageSupervisor(CMD, cmd_timeout_ticks * self.Ts if self.realtime
                                           else LOCKSTEP_CMD_TIMEOUT_S)
         self._sup_ctrl = MessageSupervisor(CTRL, None, SupervisionSettings(max_counter_step=15))
         self._last_answer: tuple | None = None  # lockstep: (k, meas frame values, bench frame values)
@@ -318,6 +323,7 @@ class EcuNode:
         self.current_ma = 0.0
         self._sup_cmd.disarm()
         self.counters.trials_done += 1
+        self.counters.misses_per_trial.append(self.trial_misses)
         self._set_state("done")
 
     # ---- status ------------------------------------------------------------

@@ -15,7 +15,7 @@ from clutch_ilc.config import load_config
 from clutch_ilc.factory import make_plant
 from clutch_ilc.learning import DirectTrials, run_learning_on
 from clutch_ilc.methods import METHODS, build_method, shared_setup
-from clutch_ilc.tcu_node import BusTimeout, TcuNode
+from clutch_ilc.tcu_node import BusTimeout, SampleBudget, TcuNode
 from firmware_sim.ecu_node import EcuNode
 
 _channels = itertools.count()
@@ -37,14 +37,15 @@ def shared(cfg):
 
 
 class Rig:
-    def __init__(self, cfg, observer, realtime=False, bench=True):
+    def __init__(self, cfg, observer, realtime=False, bench=True, timeout_ticks=5, budget=SampleBudget()):
         ch = f"bus-loop-{next(_channels)}"
         self.buses = [FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)]
         clock = MonotonicClock()
         self.ecu = LocalEcu(EcuNode(self.buses[1], make_plant(cfg), clock, realtime=realtime,
-                                    send_bench_truth=bench)).start()
+                                    send_bench_truth=bench, cmd_timeout_ticks=timeout_ticks)).start()
         self.tcu = TcuNode(self.buses[0], clock, observer, Ts=cfg.trial.Ts, realtime=realtime,
-                           expect_bench_truth=bench, pump=self.ecu.pump)
+                           expect_bench_truth=bench, pump=self.ecu.pump, meas_timeout_ticks=timeout_ticks,
+                           budget=budget)
         self.tcu.wait_for_ecu(2.0)
 
     def close(self):
@@ -92,7 +93,10 @@ def test_lockstep_learning_equals_the_direct_loop_up_to_quantisation(cfg, shared
 
 
 def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
-    rig = rig_factory(shared[1], realtime=True)
+    # timeouts of 50 ticks and no sample budget, not the shipped 5 and 4: two nodes sharing one
+    # interpreter on a loaded machine stall for milliseconds; the 5-tick reaction and the budget are
+    # tested on a manual clock (test_ecu_node.py) and in lockstep (test_bus_faults.py)
+    rig = rig_factory(shared[1], realtime=True, timeout_ticks=50, budget=SampleBudget(max_bad=cfg.trial.n_ticks))
     s = build_method(cfg, "proposed", shared=shared)
     source = BusTrials(rig.tcu)
     res = run_learning_on(source, s.law, s.reference.torque, s.reference.piston_position, s.u0, 10)
@@ -102,7 +106,10 @@ def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
     assert 0.0 <= j["median"] <= j["p99"] <= j["max"]
     assert timing["missing_samples"] == 0  # the virtual bus loses nothing, late or not
     # what the TCU reports is the ECU's own count (a loaded machine makes misses, not lies)
-    assert timing["deadline_misses"] == rig.ecu.node.counters.deadline_misses
+    # (Status_DeadlineMisses saturates at 255 per trial; discarded trials are not in the TCU's report)
+    per_trial = rig.ecu.node.counters.misses_per_trial
+    if not res.discarded:
+        assert timing["deadline_misses"] == sum(min(m, 255) for m in per_trial)
     assert j["median"] < 0.5  # the typical tick keeps its period (max and p99 depend on the machine)
 
 

@@ -20,7 +20,8 @@ from ilc_core.errors import ConfigError, OutputError
 
 from ..config import load_config
 from ..factory import make_plant
-from ..learning import DirectTrials, run_learning_on
+from .. import checkpoint
+from ..learning import DirectTrials, RunStopped, run_learning_on
 from ..methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
 from ..report import plot_all, write_method_files, write_summary
 from . import _bus
@@ -40,6 +41,11 @@ def _common(p) -> None:
                         "and conventional laws; plead has no fixed-point version and stays float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", type=Path, metavar="DIR",
+                   help="continue the run in DIR from its checkpoints (written after every trial); "
+                        "refused if DIR's configuration or method differs from what is asked")
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing, non-empty output folder (default: refuse)")
     _bus.add_bus_arguments(p)
     g = p.add_argument_group("trial path")
     g.add_argument("--no-bus", action="store_true",
@@ -58,9 +64,11 @@ def _common(p) -> None:
 def add_subparser(sub) -> None:
     p = sub.add_parser("learn", help="run the learning loop for one method",
                        description="Learn the solenoid-current profile trial by trial against the "
-                                   "simulated clutch (in-process, no bus) and write summary.json, "
-                                   "the effective config.toml, trial data and figures into --out.")
-    p.add_argument("--method", choices=METHODS, default="proposed", help="learning law (default: proposed)")
+                                   "clutch ECU over CAN (by default an in-process ECU on python-can's "
+                                   "virtual interface; --no-bus: the plant called directly) and write "
+                                   "summary.json, the effective config.toml, trial data, a checkpoint "
+                                   "after every trial and figures into --out.")
+    p.add_argument("--method", choices=METHODS, default=None, help="learning law (default: proposed)")
     p.add_argument("--out", type=Path, default=Path("runs/learn"), metavar="DIR",
                    help="output directory (default: runs/learn)")
     _common(p)
@@ -70,7 +78,7 @@ def add_subparser(sub) -> None:
                        description="The paper's comparison: each method learns from the same initial "
                                    "input against the same plant and noise sequence; writes one report "
                                    "(summary.json, figures, per-method trial data) and prints the table.")
-    c.add_argument("--methods", default=",".join(DEFAULT_COMPARE), metavar="M1,M2",
+    c.add_argument("--methods", default=None, metavar="M1,M2",
                    help=f"comma-separated methods (default: {','.join(DEFAULT_COMPARE)})")
     c.add_argument("--out", type=Path, default=Path("runs/compare"), metavar="DIR",
                    help="output directory (default: runs/compare)")
@@ -91,7 +99,13 @@ def _config(args):
     return cfg
 
 
-def _prepare_out(out: Path) -> Path:
+def _prepare_out(out: Path, args) -> Path:
+    """The output folder: new, or refused when it holds files (unless --force or --resume)."""
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out} exists and is not a folder")
+    if not args.resume and not args.force and out.is_dir() and any(out.iterdir()):
+        raise OutputError(f"{out} exists and is not empty: continue its run with --resume {out}, "
+                          f"or overwrite it with --force")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"
@@ -100,6 +114,35 @@ def _prepare_out(out: Path) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write to {out}: {exc.strerror}") from None
     return out
+
+
+def _resolve(args, asked_methods: list[str] | None) -> tuple:
+    """(config, methods, out) of a new run, or of the run in --resume DIR (checked
+    against anything the user asked for on this command line)."""
+    if not args.resume:
+        return _config(args), asked_methods, args.out
+    out = args.resume
+    try:
+        stored_cfg = load_config(out / "config.toml")
+        info = json.loads((out / "run.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"--resume {out}: no run to resume there ({' '.join(str(exc).split())})") from None
+    stored_methods = list(info.get("methods", []))
+    if asked_methods is not None and asked_methods != stored_methods:
+        raise ConfigError(f"--resume {out}: that run learns {','.join(stored_methods)}, "
+                          f"not {','.join(asked_methods)}")
+    if args.config is not None or args.seed is not None or args.iterations is not None:
+        asked = _config(args) if args.config is not None else stored_cfg
+        if args.config is None:
+            if args.seed is not None:
+                asked = asked.with_values("noise", seed=args.seed)
+            if args.iterations is not None:
+                asked = asked.with_values("learning", iterations=args.iterations)
+        diffs = checkpoint.config_differences(stored_cfg, asked)
+        if diffs:
+            raise ConfigError(f"--resume {out}: its configuration differs from the one asked for: "
+                              + "; ".join(diffs[:4]) + (f" (+{len(diffs) - 4} more)" if len(diffs) > 4 else ""))
+    return stored_cfg, stored_methods, out
 
 
 class _Trials:
@@ -191,36 +234,57 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
     n = cfg.learning.iterations
     started = time.perf_counter()
     shared = shared_setup(cfg, kernel=args.kernel)
+    run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
+                "kernel": args.kernel, "python": platform.python_version(), "numpy": np.__version__}
+    if not args.resume:  # written first, so a killed run can be resumed
+        cfg.write(out / "config.toml")
+        (out / "run.json").write_text(json.dumps({**run_info, "status": "running"}, indent=1))
+        for name in methods:  # --force: no stale checkpoint of an earlier run may be resumed later
+            (out / name / checkpoint.NAME).unlink(missing_ok=True)
     with _Trials(cfg, args, shared[1]) as trials:
-        summary = _learn_all(cfg, methods, out, args, shared, trials, results, setups)
+        extra, timing = _learn_all(cfg, methods, out, args, shared, trials, results, setups)
+        run_info["trials"] = trials.describe()
     wall = time.perf_counter() - started
     ref = next(iter(setups.values())).reference
-    summary = write_summary(out, results, seed=cfg.noise.seed, sigma_w=cfg.noise.sigma_w, extra=summary)
-    cfg.write(out / "config.toml")
+    summary = write_summary(out, results, seed=cfg.noise.seed, sigma_w=cfg.noise.sigma_w, extra=extra)
     (out / "run.json").write_text(json.dumps({
-        "command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
-        "kernel": args.kernel, "wall_time_s": round(wall, 2), "python": platform.python_version(),
-        "numpy": np.__version__, "trials": trials.describe(),
-    }, indent=1))
+        **run_info, "status": "complete", "resumed": bool(args.resume), "wall_time_s": round(wall, 2),
+        "bus_timing": timing,
+    }, indent=1, default=str))
     if not args.no_plots:
         plot_all(out, results, ref.torque, ref.piston_position, float(ref.t[ref.contact_index]))
     return summary
 
 
-def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> dict:
-    """Learn every method; returns the bus part of the summary (timing per method)."""
+def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> tuple[dict, dict]:
+    """Learn every method, checkpointing after every trial; returns the extra
+    entries of summary.json and the bus timing per method (for run.json; in
+    real time summary.json has it too)."""
     n = cfg.learning.iterations
     bus_summary = {}
+    digest = checkpoint.config_digest(cfg)
     for name in methods:
         setup = build_method(cfg, name, kernel=args.kernel, shared=shared)
         setups[name] = setup
+        (out / name).mkdir(parents=True, exist_ok=True)
+        ck_path = out / name / checkpoint.NAME
+        meta = {"method": name, "config_sha256": digest, "seed": cfg.noise.seed, "iterations": n}
+        resume = None
+        if args.resume and ck_path.exists():
+            res, done, u_next, _ = checkpoint.load(ck_path, {"method": name, "config_sha256": digest},
+                                                   law=setup.law)
+            resume = (res, done, u_next)
+
+        def save(result, i, u, ck_path=ck_path, meta=meta, law=setup.law):
+            checkpoint.save(ck_path, result, i, u, meta, law=law)
+
         source = trials.source()
         bar = None
         t_method = time.perf_counter()
         if not args.quiet and sys.stderr.isatty():  # no carriage-return updates in a log or CI
             from tqdm import tqdm
-            bar = tqdm(total=n, desc=f"{name:>16}", unit="trial", leave=True, file=sys.stderr,
-                       dynamic_ncols=True)
+            bar = tqdm(total=n, initial=resume[1] if resume else 0, desc=f"{name:>16}", unit="trial",
+                       leave=True, file=sys.stderr, dynamic_ncols=True)
 
         def on_trial(i, rmse, mx, bar=bar):
             if bar is not None:
@@ -232,7 +296,10 @@ def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> dict
                                   setup.reference.piston_position, setup.u0, n, on_trial=on_trial,
                                   diagnose=setup.diagnose,
                                   metrics_from="measured" if args.no_bench_truth and not args.no_bus
-                                  else "bench")
+                                  else "bench", checkpoint=save, resume=resume)
+        except RunStopped as exc:
+            where = f"continue with --resume {out}" if ck_path.exists() else "no trial was completed"
+            raise RunStopped(f"{exc}; checkpoint {ck_path if ck_path.exists() else '(none)'}: {where}") from None
         finally:
             if bar is not None:
                 bar.close()
@@ -244,11 +311,11 @@ def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> dict
         if hasattr(source, "timing"):
             bus_summary[name] = source.timing()
     extra = {"trial_path": trials.describe()}
-    if bus_summary:
+    if bus_summary and args.realtime:  # lockstep timing is the machine's, not the run's: run.json only
         extra["bus_timing"] = bus_summary
     if args.no_bench_truth and not args.no_bus:
         extra["metrics_from"] = "measured torque (no bench truth): not comparable to SPEC §7"
-    return extra
+    return extra, bus_summary
 
 
 def _print_bus(summary: dict) -> None:
@@ -277,24 +344,30 @@ def format_table(summary: dict) -> str:
 
 
 def run_learn(args) -> int:
-    cfg = _config(args)
-    out = _prepare_out(args.out)
-    summary = _run(cfg, [args.method], out, args)
+    cfg, methods, out = _resolve(args, [args.method] if args.method else None)
+    methods = methods or ["proposed"]
+    if len(methods) != 1:
+        raise ConfigError(f"--resume {out}: that is a compare run of {','.join(methods)}; resume it with compare")
+    out = _prepare_out(out, args)
+    summary = _run(cfg, methods, out, args)
     print(format_table(summary))
     _print_bus(summary)
     figs = "" if args.no_plots else " and fig_*.png"
-    print(f"wrote {out}/summary.json, config.toml, run.json, {args.method}/{figs}")
+    print(f"wrote {out}/summary.json, config.toml, run.json, {methods[0]}/{figs}")
     return 0
 
 
 def run_compare(args) -> int:
-    cfg = _config(args)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
-                             f"(known: {', '.join(METHODS)})")
-    out = _prepare_out(args.out)
+    asked = None
+    if args.methods is not None:
+        asked = [m.strip() for m in args.methods.split(",") if m.strip()]
+        unknown = [m for m in asked if m not in METHODS]
+        if unknown or not asked:
+            raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
+                              f"(known: {', '.join(METHODS)})")
+    cfg, methods, out = _resolve(args, asked)
+    methods = methods or list(DEFAULT_COMPARE)
+    out = _prepare_out(out, args)
     summary = _run(cfg, methods, out, args)
     print(f"seed {summary['seed']}, {summary['iterations']} trials, sigma_w {summary['sigma_w']} N m")
     print(format_table(summary))
