@@ -5,10 +5,17 @@ updates a value and a timeout is a multiple of the period).
 Per frame, `check(decoded, now)` says whether its values may be used:
 
 - refused: a failed CRC (wrong Data ID included: it fails the CRC), a wrong
-  DLC, a value outside the DBC range, an undecodable frame, a repeated counter
-  (step 0), or a counter that jumps by more than `max_counter_step` (step 2 =
-  one frame lost: accepted);
-- accepted otherwise, including the very first frame (any counter).
+  DLC, a value outside the DBC range, an undecodable frame; or a counter that
+  is not 1..`max_counter_step` ahead of the last *accepted* frame's (step 1
+  = in sequence, 2 = one frame lost): a repeat (0), a late frame overtaken by
+  newer ones (a step of 15, 14, ...), or a jump;
+- accepted otherwise, including the very first frame (any counter), and the
+  second of two frames in sequence with each other after a jump: the sender
+  restarted, the new sequence is the reference (one frame lost to it).
+
+The counter reference is the supervisor's own last accepted counter, not the
+codec's last received one, so a late frame is refused without spoiling the
+frames after it.
 
 Per message, a state: "no_data" (nothing valid since `restart`), "valid", or
 "invalid": entered after `invalid_after` refused frames in a row, or when no
@@ -49,6 +56,8 @@ class MessageSupervisor:
         self.refused = 0            # frames refused since creation
         self._bad_run = self._good_run = 0
         self._deadline = None
+        self._last_ok = None        # counter of the last accepted frame
+        self._last_rx = None        # counter of the last frame that passed the CRC
 
     def restart(self, now: float) -> None:
         """Supervise anew from `now` (e.g. a trial start): no data yet, timeout armed."""
@@ -61,20 +70,27 @@ class MessageSupervisor:
         self._deadline = None
 
     def refusal(self, d) -> str | None:
-        """Why the frame `d` (a can_bridge Decoded) must not be used, or None."""
+        """Why the frame `d` (a can_bridge Decoded) must not be used, or None
+        (looks at the counter reference; does not change it)."""
         if d.status in REFUSED:
             return d.status
-        if d.status == "counter":
-            step = d.counter_step
-            if step == 0:
-                return "counter_repeated"
-            if step is not None and step > self.settings.max_counter_step:
-                return "counter_jump"
-        return None
+        c = d.counter
+        if c is None or self._last_ok is None:
+            return None
+        step = (c - self._last_ok) % 16
+        if 1 <= step <= self.settings.max_counter_step:
+            return None
+        if self._last_rx is not None and (c - self._last_rx) % 16 == 1 and self._last_rx != self._last_ok:
+            return None  # two in sequence after a jump: resynchronise
+        return "counter_repeated" if step == 0 else "counter_jump"
 
     def check(self, d, now: float) -> bool:
         """Account for frame `d` of this message at `now`; True if its values may be used."""
         why = self.refusal(d)
+        if d.status not in REFUSED and d.counter is not None:
+            self._last_rx = d.counter
+            if why is None:
+                self._last_ok = d.counter
         if why is not None:
             self.refused += 1
             self._good_run = 0

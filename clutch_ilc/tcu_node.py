@@ -78,11 +78,21 @@ class SampleBudget:
     A tick is bad when its measurement (or, where expected, its bench truth)
     never came or failed its checks; each ECU deadline miss (a tick run on the
     held current, real time) counts as one more.  A trial is kept when it has
-    at most `max_bad` bad ticks, no two adjacent; its missing samples are then
-    bridged by the mean of the two neighbours (the last one held at the ends).
+    at most `max_share` x N bad ticks (5 %: 20 of 400) and no two adjacent
+    ticks with a missing measurement, nor two with missing bench truth; its
+    missing samples are bridged by the mean of the two neighbours (the
+    neighbour at the ends).  Why so many: the laws low-pass the error (Q-filter,
+    50 Hz at 1 kHz) before they use it, so an isolated bridged sample moves
+    the update by a fraction of its own error, and a deadline miss replaces
+    u_k by u_(k-1) of a smooth profile.  At 1 % frame loss in both directions
+    a real-time trial has ~12 bad ticks on average, so ~1 % of trials are
+    discarded.
     """
 
-    max_bad: int = 4
+    max_share: float = 0.05
+
+    def limit(self, n_ticks: int) -> int:
+        return int(self.max_share * n_ticks)
 
 
 def bridge(values: np.ndarray, bad: np.ndarray) -> None:
@@ -236,10 +246,22 @@ class TcuNode:
 
     # ---- a trial -----------------------------------------------------------
     def start_trial(self, trial: int, n_ticks: int) -> None:
+        """Send `start` and wait for `running` of this trial; a start (or its
+        answer) lost on the way is sent again after `retry_s`, `max_retries` times."""
         self._where = f"start of trial {trial}"
-        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": "start", "TrialCtrl_Trial": trial,
-                                               "TrialCtrl_Ticks": n_ticks}))
-        self._await_status(trial, ("running",))
+        start = {"TrialCtrl_Request": "start", "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        self.bus.send(self.codec.encode(CTRL, start))
+        deadline = self.clock.now() + self.answer_timeout_s
+        retry_at, retries = self.clock.now() + self.retry_s, 0
+        while True:
+            d = self._next(deadline, f"ECU_Status running for trial {trial}",
+                           quiet_until=retry_at if retries < self.max_retries else None)
+            if d is None:
+                retries += 1
+                self.bus.send(self.codec.encode(CTRL, start))
+                retry_at = self.clock.now() + self.retry_s
+            elif d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] == "running":
+                return
 
     def abort(self, trial: int = 0) -> None:
         self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": "abort", "TrialCtrl_Trial": trial,
@@ -281,19 +303,23 @@ class TcuNode:
 
     def _apply_budget(self, trial: int, out: BusTrial) -> None:
         """Keep the trial (bridging its few bad samples) or raise TrialAborted."""
-        bad = ~np.isfinite(out.torque_meas)
-        if out.has_bench_truth:
-            bad |= ~np.isfinite(out.torque_true)
+        meas_bad = ~np.isfinite(out.torque_meas)
+        bench_bad = ~np.isfinite(out.torque_true) if out.has_bench_truth else np.zeros_like(meas_bad)
         misses = out.ecu_deadline_misses or 0
-        out.bad_ticks = int(bad.sum()) + misses
-        if out.bad_ticks > self.budget.max_bad:
-            raise TrialAborted(f"trial {trial}: {int(bad.sum())} bad samples and {misses} deadline misses, "
-                                 f"more than the budget of {self.budget.max_bad}", "bad_samples")
-        if np.any(bad[1:] & bad[:-1]):
-            raise TrialAborted(f"trial {trial}: two adjacent bad samples", "adjacent_bad_samples")
-        for arr in (out.torque_meas, out.torque_true, out.piston_pos):
-            if np.any(np.isfinite(arr)):
-                bridge(arr, ~np.isfinite(arr))
+        out.bad_ticks = int((meas_bad | bench_bad).sum()) + misses
+        limit = self.budget.limit(out.torque_meas.shape[0])
+        if out.bad_ticks > limit:
+            raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
+                               f"bench samples missing, {misses} deadline misses: more than the budget of "
+                               f"{limit} bad ticks", "bad_samples")
+        for bad in (meas_bad, bench_bad):
+            if np.any(bad[1:] & bad[:-1]):
+                raise TrialAborted(f"trial {trial}: two adjacent samples missing", "adjacent_bad_samples")
+        if meas_bad.any():
+            bridge(out.torque_meas, meas_bad)
+        if out.has_bench_truth and bench_bad.any():
+            bridge(out.torque_true, bench_bad)
+            bridge(out.piston_pos, bench_bad)
 
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         send, enc, step = self.bus.send, self.codec.encode, self.observer.step
@@ -342,27 +368,43 @@ class TcuNode:
         mmod, bmod = self._meas_mod, self._bench_mod
         x = np.array(self.observer.x_hat0, dtype=float)
         send(enc(CMD, {"ClutchCmd_Current": u[0], "ClutchCmd_Tick": 0}))
+        sent = 0            # the last tick whose command went out
         k_next = 0          # the next tick whose measurement the observer needs
         last_y = np.nan
+        # the ECU's tick k starts about when its measurement k arrives; the command of tick
+        # j is due half a tick before: on the measurement of tick j-1, or by the clock if
+        # that measurement is lost or late (both nodes run on the clock, SPEC §8.3)
+        t_ref, k_ref = self.clock.now(), -1
         while k_next < n:
             self._where = f"trial {trial}, tick {k_next} (real time)"
-            if self._sup_meas.poll(self.clock.now()) == "invalid":
+            now = self.clock.now()
+            if self._sup_meas.poll(now) == "invalid":
                 why = self._sup_meas.reason
                 raise TrialAborted(f"trial {trial}: ECU_ClutchMeas {'timed out' if why == 'timeout' else 'invalid'} "
-                                     f"at tick {k_next}", f"meas_{why}")
-            now = self.clock.now()
-            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas", quiet_until=now + self.Ts)
-            if d is None:  # nothing for a tick: look at the supervision again
+                                   f"at tick {k_next}", f"meas_{why}")
+            due = t_ref + (sent - k_ref + 0.5) * self.Ts
+            if sent + 1 < n and now >= due - 1e-9:
+                sent += 1
+                send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
+                continue
+            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas",
+                           quiet_until=min(now + self.Ts, due) if sent + 1 < n else now + self.Ts)
+            if d is None:  # nothing for a while: the clock may have made a command due
                 continue
             if d.name == MEAS:
-                k = k_next + (d.signals["ClutchMeas_Tick"] - k_next) % mmod
+                ahead = (d.signals["ClutchMeas_Tick"] - k_next) % mmod
+                if ahead >= mmod // 2:
+                    continue  # an old measurement, overtaken (its counter check refuses it too)
+                k = k_next + ahead
                 if k >= n:
                     continue
                 y = d.signals["ClutchMeas_Torque"]
                 out.torque_meas[k] = y
-                out.arrival_s[k] = self.clock.now()
-                if k + 1 < n:
-                    send(enc(CMD, {"ClutchCmd_Current": u[k + 1], "ClutchCmd_Tick": k + 1}))
+                out.arrival_s[k] = t_ref = self.clock.now()
+                k_ref = k
+                if sent < k + 1 < n:
+                    sent = k + 1
+                    send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
                 # ticks whose measurement never came: hold the last one (SPEC leaves it to the TCU)
                 for j in range(k_next, k):
                     out.missing += 1
@@ -372,10 +414,10 @@ class TcuNode:
                 x = step(u[k], y)
                 last_y = y
                 k_next = k + 1
-            elif d.name == BENCH and k_next > 0:
-                last = k_next - 1
-                k = last - (last - d.signals["Bench_Tick"]) % bmod
-                if k >= 0:
+            elif d.name == BENCH:
+                # bench k follows meas k: k_next - 1, or k_next itself if that measurement was lost
+                k = k_next - (k_next - d.signals["Bench_Tick"]) % bmod
+                if 0 <= k < n and not np.isfinite(out.torque_true[k]):
                     out.torque_true[k] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[k] = d.signals["Bench_PistonPos"]
             elif d.name == STATUS:

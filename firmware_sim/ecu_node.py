@@ -181,7 +181,8 @@ class EcuNode:
         if self.state == "running" and self._sup_cmd.poll(now) == "invalid":
             self._safe_state("cmd_timeout" if self._sup_cmd.reason == "timeout" else "cmd_invalid")
         if self.realtime:
-            while self.state == "running" and now >= self._t0 + self.next_tick * self.Ts:
+            # 1 ns of slack: a tick due at t starts at t even when the clock's sum of steps rounds below it
+            while self.state == "running" and now >= self._t0 + self.next_tick * self.Ts - 1e-9:
                 self._realtime_tick(now)
         if now >= self._next_status:
             self._send_status()

@@ -96,7 +96,7 @@ def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
     # timeouts of 50 ticks and no sample budget, not the shipped 5 and 4: two nodes sharing one
     # interpreter on a loaded machine stall for milliseconds; the 5-tick reaction and the budget are
     # tested on a manual clock (test_ecu_node.py) and in lockstep (test_bus_faults.py)
-    rig = rig_factory(shared[1], realtime=True, timeout_ticks=50, budget=SampleBudget(max_bad=cfg.trial.n_ticks))
+    rig = rig_factory(shared[1], realtime=True, timeout_ticks=50, budget=SampleBudget(max_share=1.0))
     s = build_method(cfg, "proposed", shared=shared)
     source = BusTrials(rig.tcu)
     res = run_learning_on(source, s.law, s.reference.torque, s.reference.piston_position, s.u0, 10)
