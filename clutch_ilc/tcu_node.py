@@ -322,7 +322,7 @@ class TcuNode:
             bridge(out.piston_pos, bench_bad)
 
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
-        send, enc, step = self.bus.send, self.codec.encode, self.observer.step
+        send, enc, step, pump = self.bus.send, self.codec.encode, self.observer.step, self.pump
         x = np.array(self.observer.x_hat0, dtype=float)
         bench = self.expect_bench_truth
         mmod, bmod = self._meas_mod, self._bench_mod
@@ -331,6 +331,8 @@ class TcuNode:
             self._where = f"trial {trial}, tick {k}"
             cmd = {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}
             send(enc(CMD, cmd))
+            if pump is not None:
+                pump()  # the in-process ECU answers now: no empty look at the bus first
             deadline = self.clock.now() + self.answer_timeout_s
             retry_at = self.clock.now() + self.retry_s
             retries = 0
