@@ -35,6 +35,12 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--log", type=Path, metavar="FILE",
                    help="record every frame with python-can's writer for the suffix "
                         "(.blf, .asc, .log = candump, .csv, .mf4 with python-can[mf4])")
+    g.add_argument("--inject", metavar="SPEC",
+                   help="fault injection on this node's frames, reproducible for a seed (can_bridge.faults): "
+                        "e.g. drop=0.01,corrupt=0.001,delay_ms=2,duplicate=0.001,reorder=0.001,seed=7; "
+                        "probabilities drop, corrupt, duplicate, reorder, delay (share delayed, default 1) "
+                        "in 0..1, delay_ms, reorder_ms >= 0, direction=tx|rx|both. With --log the log "
+                        "holds the frames on the wire (the faults act between the wire and the node)")
 
 
 def bus_config(args) -> dict:
@@ -70,8 +76,39 @@ def describe(cfg: dict) -> str:
     return f"{cfg.get('interface')}:{cfg.get('channel')}"
 
 
-def open_bus(cfg: dict, log_path: Path | None = None):
-    """Open the bus of `cfg`; one clear line (BusError) if it cannot be opened."""
+def fault_spec(inject):
+    """The `FaultSpec` of an ``--inject`` value (None stays None); one line (ConfigError)
+    if it is malformed."""
+    if inject is None:
+        return None
+    from can_bridge.errors import FaultSpecError
+    from can_bridge.faults import FaultSpec
+
+    if isinstance(inject, FaultSpec):
+        return inject
+    try:
+        return FaultSpec.parse(inject)
+    except FaultSpecError as exc:
+        raise ConfigError(f"--inject {exc}") from None
+
+
+def open_bus(cfg: dict, log_path: Path | None = None, inject=None, clock=None):
+    """Open the bus of `cfg`; one clear line (BusError) if it cannot be opened.
+
+    `inject` (an ``--inject`` text or a `FaultSpec`) wraps the bus in a
+    `can_bridge.faults.FaultyBus` on `clock` (default: the wall clock); it is
+    checked before anything is opened.  With `log_path` too, the log records
+    the frames on the wire: the faults act between the wire and the node."""
+    spec = fault_spec(inject)
+    bus = _open_logged(cfg, log_path)
+    if spec is None or not spec.active:
+        return bus
+    from can_bridge.faults import FaultyBus
+
+    return FaultyBus(bus, spec, clock)
+
+
+def _open_logged(cfg: dict, log_path: Path | None):
     import can
 
     try:

@@ -31,6 +31,7 @@ def add_subparser(sub) -> None:
 
 def run_ecu(args) -> int:
     from can_bridge.clock import MonotonicClock
+    from can_bridge.faults import FaultyBus
     from firmware_sim.ecu_node import EcuNode
 
     cfg = load_config(args.config)
@@ -39,14 +40,17 @@ def run_ecu(args) -> int:
             raise ConfigError(f"--seed {args.seed}: must be >= 0")
         cfg = cfg.with_values("noise", seed=args.seed)
     bus_cfg = _bus.bus_config(args)
-    bus = _bus.open_bus(bus_cfg, args.log)
+    clock = MonotonicClock()
+    bus = _bus.open_bus(bus_cfg, args.log, inject=args.inject, clock=clock)
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    node = EcuNode(bus, make_plant(cfg), MonotonicClock(), realtime=args.realtime,
+    node = EcuNode(bus, make_plant(cfg), clock, realtime=args.realtime,
                    send_bench_truth=not args.no_bench_truth)
     mode = "real time 1 kHz" if args.realtime else "lockstep"
+    faults = bus.spec if isinstance(bus, FaultyBus) else None  # --inject
     print(f"clutch-ilc ecu: serving on {_bus.describe(bus_cfg)} ({mode}, seed {cfg.noise.seed}"
-          f"{', frames to ' + str(args.log) if args.log else ''}); Ctrl-C stops", file=sys.stderr, flush=True)
+          f"{', frames to ' + str(args.log) if args.log else ''}{', faults ' + str(faults) if faults else ''}); "
+          "Ctrl-C stops", file=sys.stderr, flush=True)
     try:
         node.serve(stop)
     except KeyboardInterrupt:
@@ -57,5 +61,7 @@ def run_ecu(args) -> int:
     c = node.counters
     print(f"clutch-ilc ecu: stopped after {c.trials_done} trials done ({c.trials_started} started), "
           f"{c.rejected_cmds} commands rejected, {c.deadline_misses} deadline misses, "
-          f"{c.refused_starts} starts refused", file=sys.stderr)
+          f"{c.refused_starts} starts refused"
+          + ("; faults injected: " + ", ".join(f"{k} {v}" for k, v in bus.counts.items()) if faults else ""),
+          file=sys.stderr)
     return 0
