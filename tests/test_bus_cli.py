@@ -197,3 +197,10 @@ def test_learn_against_an_ecu_process_on_vcan0(tmp_path):
     a = json.loads((tmp_path / "vcan" / "summary.json").read_text())
     b = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert a["methods"]["proposed"]["max_error_nm"] == b["methods"]["proposed"]["max_error_nm"]
+
+
+def test_a_run_that_cannot_reach_its_ecu_writes_nothing(tmp_path):
+    one_line_error(run_cli(["learn", "--iterations", "1", "--out", "r", "--ecu", "bus", "--ecu-wait", "0.2"],
+                           tmp_path))
+    assert not any((tmp_path / "r").rglob("*"))  # no config.toml or run.json blocking the next run
+    assert run_cli(["learn", "--iterations", "1", "--out", "r", "--no-plots", "--quiet"], tmp_path).returncode == 0
