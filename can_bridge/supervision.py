@@ -74,6 +74,8 @@ class MessageSupervisor:
         (looks at the counter reference; does not change it)."""
         if d.status in REFUSED:
             return d.status
+        if getattr(d, "out_of_range", ()):  # also when the counter status came first
+            return "out_of_range"
         c = d.counter
         if c is None or self._last_ok is None:
             return None
@@ -87,7 +89,7 @@ class MessageSupervisor:
     def check(self, d, now: float) -> bool:
         """Account for frame `d` of this message at `now`; True if its values may be used."""
         why = self.refusal(d)
-        if d.status not in REFUSED and d.counter is not None:
+        if d.status not in REFUSED and not getattr(d, "out_of_range", ()) and d.counter is not None:
             self._last_rx = d.counter
             if why is None:
                 self._last_ok = d.counter

@@ -87,7 +87,7 @@ KINDS = {
 _MAX_KEPT = 20
 #: violation kinds of bugs reported and not yet fixed (tests/test_fuzz.py holds a strict
 #: xfail reproducer of each; remove the kind here when that test passes)
-KNOWN_BUGS = frozenset({"current_out_of_range_from_an_e2e_intact_frame"})
+KNOWN_BUGS: frozenset = frozenset()
 
 
 @dataclass

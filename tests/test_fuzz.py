@@ -170,11 +170,7 @@ def test_the_ecu_takes_any_frame_sequence_without_letting_a_bad_value_through(ec
     assert new == {}, explain(ecu_harness.report)
 
 
-# ---- known bugs, reported, not ours to fix -------------------------------------
-@pytest.mark.xfail(strict=True, reason="reported to the lead: can_bridge/supervision.py refusal() checks "
-                   "d.status only, and the codec reports 'counter' before 'out_of_range', so a command with "
-                   "an E2E-intact payload, a counter step of 2 and a current above 1200 mA reaches the plant. "
-                   "When this passes, drop the marker and fuzz_bus.KNOWN_BUGS")
+# ---- a bug the fuzz found (fixed in can_bridge/supervision.py: out-of-range before the counter) ----
 def test_an_out_of_range_current_after_a_lost_frame_never_reaches_the_plant():
     from can_bridge.clock import ManualClock
     from clutch_ilc.config import load_config
