@@ -172,7 +172,9 @@ class _Trials:
         local = args.ecu == "local" or (args.ecu == "auto" and cfg["interface"] == "virtual")
         clock = MonotonicClock()
         try:
-            tcu_bus = _bus.open_bus(cfg, args.log)
+            # --inject acts on the TCU's frames only (both directions): one fault stream per run
+            tcu_bus = _bus.open_bus(cfg, args.log, inject=args.inject, clock=clock)
+            self.tcu_bus = tcu_bus
             self.buses.append(tcu_bus)
             if local:
                 ecu_bus = _bus.open_bus(cfg)
@@ -214,6 +216,9 @@ class _Trials:
                 "bench_truth": not self.args.no_bench_truth}
         if self.args.log:
             info["log"] = str(self.args.log)
+        spec = getattr(getattr(self, "tcu_bus", None), "spec", None)
+        if spec is not None:  # a FaultyBus: what was injected, and how often
+            info["inject"] = {"spec": str(spec), "counts": dict(self.tcu_bus.counts)}
         return info
 
     def __exit__(self, *exc):
@@ -236,12 +241,12 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
     shared = shared_setup(cfg, kernel=args.kernel)
     run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
                 "kernel": args.kernel, "python": platform.python_version(), "numpy": np.__version__}
-    if not args.resume:  # written first, so a killed run can be resumed
-        cfg.write(out / "config.toml")
-        (out / "run.json").write_text(json.dumps({**run_info, "status": "running"}, indent=1))
-        for name in methods:  # --force: no stale checkpoint of an earlier run may be resumed later
-            (out / name / checkpoint.NAME).unlink(missing_ok=True)
-    with _Trials(cfg, args, shared[1]) as trials:
+    with _Trials(cfg, args, shared[1]) as trials:  # the bus and the ECU first: a bad bus writes nothing
+        if not args.resume:  # written before the first trial, so a killed run can be resumed
+            cfg.write(out / "config.toml")
+            (out / "run.json").write_text(json.dumps({**run_info, "status": "running"}, indent=1))
+            for name in methods:  # --force: no stale checkpoint of an earlier run may be resumed later
+                (out / name / checkpoint.NAME).unlink(missing_ok=True)
         extra, timing = _learn_all(cfg, methods, out, args, shared, trials, results, setups)
         run_info["trials"] = trials.describe()
     wall = time.perf_counter() - started
