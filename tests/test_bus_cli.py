@@ -204,3 +204,20 @@ def test_a_run_that_cannot_reach_its_ecu_writes_nothing(tmp_path):
                            tmp_path))
     assert not any((tmp_path / "r").rglob("*"))  # no config.toml or run.json blocking the next run
     assert run_cli(["learn", "--iterations", "1", "--out", "r", "--no-plots", "--quiet"], tmp_path).returncode == 0
+
+
+def test_python_cans_own_configuration_is_used(tmp_path):
+    env = {**os.environ, "CAN_INTERFACE": "virtual", "CAN_CHANNEL": "from-the-environment"}
+    proc = run_cli(["learn", "--iterations", "1", "--out", "r", "--no-plots", "--quiet"], tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    path = json.loads((tmp_path / "r" / "summary.json").read_text())["trial_path"]
+    assert (path["interface"], path["channel"]) == ("virtual", "from-the-environment")
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / ".canrc").write_text("[default]\ninterface = virtual\nchannel = from-a-file\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    proc = run_cli(["learn", "--iterations", "1", "--out", "r2", "--no-plots", "--quiet"], tmp_path,
+                   env={**env, "HOME": str(home)})
+    assert proc.returncode == 0, proc.stderr
+    path = json.loads((tmp_path / "r2" / "summary.json").read_text())["trial_path"]
+    assert path["channel"] == "from-a-file"  # python-can reads ~/.canrc
