@@ -45,9 +45,9 @@ def test_learn_runs_over_the_virtual_bus_by_default(tmp_path, capsys):
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["trial_path"] == {"path": "bus", "interface": "virtual", "channel": "clutch-ilc",
                                      "ecu": "in-process", "mode": "lockstep", "bench_truth": True}
-    assert summary["bus_timing"]["proposed"]["trials"] == 2
+    assert "bus_timing" not in summary  # lockstep timing is the machine's: run.json only
     run = json.loads((tmp_path / "r" / "run.json").read_text())
-    assert run["trials"]["path"] == "bus"
+    assert run["trials"]["path"] == "bus" and run["bus_timing"]["proposed"]["trials"] == 2
 
 
 @pytest.mark.skipif(_vcan0_available(), reason="vcan0 exists here; the failure message is for kernels without it")
