@@ -11,6 +11,7 @@ EXTENSIONS = [
     "ilc_core._fixed_kernels",
     "ilc_core._ilc",
     "ilc_core._nominal",
+    "ilc_core._norm_optimal",
     "ilc_core._observer",
     "ilc_core._physics",
     "firmware_sim._plant",
