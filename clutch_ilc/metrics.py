@@ -55,3 +55,31 @@ def input_roughness(current: np.ndarray, t: np.ndarray, t_end: float = 0.1) -> f
         raise ShapeError("input_roughness needs at least 3 samples before t_end")
     d2 = np.diff(sel, 2)
     return float(np.sqrt(np.mean(d2 * d2)))
+
+
+def trials_to(max_errors, threshold_nm: float) -> int | None:
+    """SPEC §7 trial efficiency: the first trial i (1-based) with MAX_j <= threshold
+    for every j >= i, or None if the last trial is above it."""
+    m = np.asarray(max_errors, dtype=float)
+    if m.ndim != 1:
+        raise ShapeError(f"max_errors must be 1-D, got shape {m.shape}")
+    above = np.flatnonzero(~(m <= threshold_nm))   # NaN counts as above
+    if above.size == 0:
+        return 1 if m.size else None
+    last = int(above[-1])
+    return last + 2 if last + 1 < m.size else None
+
+
+def max_error_at(max_errors, trial: int = 10) -> float | None:
+    """MAX_trial [N m], the max error of trial `trial` (1-based); None if the run is shorter."""
+    if trial < 1:
+        raise ValueError(f"trial numbers start at 1, got {trial}")
+    m = np.asarray(max_errors, dtype=float)
+    return float(m[trial - 1]) if m.size >= trial else None
+
+
+def trial_efficiency(max_errors) -> dict:
+    """The SPEC §7 trial-efficiency metrics: trials_to_5nm, trials_to_2nm, max_error_at_10."""
+    return {"trials_to_5nm": trials_to(max_errors, 5.0),
+            "trials_to_2nm": trials_to(max_errors, 2.0),
+            "max_error_at_10": max_error_at(max_errors, 10)}
