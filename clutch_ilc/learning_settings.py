@@ -1,5 +1,5 @@
-"""Settings of the learning run and of the three methods (config sections
-[learning], [proposed], [conventional], [plead]).  Plain dataclasses: the
+"""Settings of the learning run and of the methods (config sections
+[learning], [proposed], [conventional], [plead], [norm_optimal]).  Plain dataclasses: the
 config module validates them, `clutch_ilc.methods` turns them into laws."""
 from __future__ import annotations
 
@@ -60,3 +60,30 @@ class PleadSettings:
     L: float = 0.1                   # [mA/(N m)]
     lead_ticks: int = 20
     cutoff_hz: float = 10.0          # Q on the update and on the error
+
+
+@dataclass(frozen=True)
+class NormOptimalSettings:
+    """Norm-optimal ILC along the observer estimate (SPEC §6; docs/algorithms.md §3.5).
+
+    du = argmin ||e - G du||^2 + w_u ||du||^2 + w_d ||D du||^2, e the torque error
+    Q-filtered at error_cutoff_hz, G the nominal model linearised along the
+    observer estimate; u+ = clip(u + beta_i(t) du).  The step is scheduled over
+    trials and by phase: before t_c + beta_split_s ("fill", the contact included)
+    beta_i = beta0 for the first beta_fill_hold trials, then
+    max(beta_min, beta0 (beta_fill_hold / i)^beta_fill_decay); after it ("ramp")
+    the same with beta_ramp_hold, beta_ramp_decay; blended over beta_blend_s.
+    Equal fill and ramp values give one schedule for the whole trial.
+    """
+
+    w_u: float = 1.0                 # [(N m/mA)^2], weight on ||du||^2
+    w_d: float = 0.0                 # [(N m/mA)^2], weight on ||D du||^2 (first difference)
+    error_cutoff_hz: float = 50.0    # zero-phase Q-filter on the torque error
+    beta0: float = 1.0               # step of the first updates
+    beta_min: float = 0.0            # floor of the step
+    beta_fill_hold: int = 60         # trials at beta0 before the split
+    beta_fill_decay: float = 2.0     # exponent of the fall after them (0: constant)
+    beta_ramp_hold: int = 5          # trials at beta0 after the split
+    beta_ramp_decay: float = 0.8
+    beta_split_s: float = 0.020      # the split, after the contact time t_c [s]
+    beta_blend_s: float = 0.005      # width of the blend [s]

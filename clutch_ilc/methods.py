@@ -1,6 +1,8 @@
-"""The three learning methods of the comparison, built from a `Config`.
+"""The learning methods of the comparison, built from a `Config`.
 
     proposed      paper eq. 6 (observer-based, lower-order derivatives)
+    norm-optimal  SPEC §6: norm-optimal ILC on the nominal model linearised
+                  along the observer estimate (Amann, Owens and Rogers 1996)
     conventional  paper §4.2.3, Ahn et al. model-inverse gain on y''
     plead         Bristow et al. P-type with phase lead and Q-filter
 
@@ -14,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from ilc_core import gain_design, ilc
+from ilc_core import gain_design, ilc, norm_optimal
 from ilc_core.errors import ConfigError
 from ilc_core.model import ClutchModel
 from ilc_core.observer import make_observer
@@ -24,11 +26,11 @@ from ilc_core.trajectory import desired_trajectory
 from .config import Config
 from .profiles import configured_fill_profile
 
-METHODS = ("proposed", "conventional", "plead", "proposed-literal")
+METHODS = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
 #: Q-format of the solenoid current in the fixed-point kernels (docs/fixed_point.md §2)
 U_Q = 16
 #: the methods `compare` runs by default
-DEFAULT_COMPARE = ("proposed", "conventional", "plead", "proposed-literal")
+DEFAULT_COMPARE = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
 
 
 class ConfiguredLaw:
@@ -150,6 +152,17 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
                                     ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
         law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
+    elif name == "norm-optimal":
+        # kernel "q" runs the float64 update: it has no fixed-point version (the observer does)
+        s = cfg.norm_optimal
+        schedule = norm_optimal.PhasedSchedule(
+            fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
+            ramp=norm_optimal.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
+            t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
+        inner = norm_optimal.NormOptimalLaw(P, ref, Ts, w_u=s.w_u, w_d=s.w_d, schedule=schedule,
+                                            qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
+                                            substeps=cfg.observer.substeps, kernel=kernel)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
         s = cfg.plead
         inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
