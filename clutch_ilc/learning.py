@@ -22,7 +22,7 @@ import numpy as np
 
 from ilc_core.errors import ClutchIlcError, DivergenceError, ShapeError
 
-from .metrics import converged_max_error, input_roughness, is_monotonic, tracking_errors
+from .metrics import converged_max_error, input_roughness, is_monotonic, tracking_errors, trial_efficiency
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +98,8 @@ class LearningResult:
             "converged_max_error_nm": converged_max_error(self.max_error_nm),
             "converged_rmse_nm": converged_max_error(self.rmse_nm),
             "monotonic": is_monotonic(self.max_error_nm),
+            # SPEC §7 trial efficiency: trials_to_5nm, trials_to_2nm, max_error_at_10
+            **trial_efficiency(self.max_error_nm),
             "input_roughness": input_roughness(self.u_final, self.t),
             "input_roughness_initial": input_roughness(self.u_initial, self.t),
             "gains": self.law.get("gains", {}),

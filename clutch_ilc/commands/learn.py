@@ -38,7 +38,8 @@ def _common(p) -> None:
                    help="TOML file overriding any subset of the default configuration")
     p.add_argument("--kernel", choices=("f64", "q"), default="f64",
                    help="controller kernels: float64 (default) or fixed point (observer, proposed "
-                        "and conventional laws; plead has no fixed-point version and stays float64)")
+                        "and conventional laws; plead and norm-optimal have no fixed-point version "
+                        "and stay float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",
@@ -339,12 +340,19 @@ def _print_bus(summary: dict) -> None:
               f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)")
 
 
+def _opt(value, fmt: str) -> str:
+    """A metric that may be missing (None: never reached, or the run is too short) as '-'."""
+    return "-" if value is None else format(value, fmt)
+
+
 def format_table(summary: dict) -> str:
     rows = [f"{'method':<18} {'converged max [N m]':>20} {'final RMSE [N m]':>17} {'monotonic':>10} "
-            f"{'roughness [mA]':>15}"]
+            f"{'max @10 [N m]':>14} {'to 5 N m':>9} {'to 2 N m':>9} {'roughness [mA]':>15}"]
     for name, m in summary["methods"].items():
         rows.append(f"{name:<18} {m['converged_max_error_nm']:>20.2f} {m['converged_rmse_nm']:>17.2f} "
-                    f"{str(m['monotonic']):>10} {m['input_roughness']:>15.3f}")
+                    f"{str(m['monotonic']):>10} {_opt(m.get('max_error_at_10'), '.2f'):>14} "
+                    f"{_opt(m.get('trials_to_5nm'), 'd'):>9} {_opt(m.get('trials_to_2nm'), 'd'):>9} "
+                    f"{m['input_roughness']:>15.3f}")
     return "\n".join(rows)
 
 
