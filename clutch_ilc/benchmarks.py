@@ -130,7 +130,8 @@ def observer_step_ns() -> dict:
 def ilc_update_us() -> dict:
     """us per learning update of one N = 400 trial (proposed law, §3.1 gains,
     50 Hz Q-filter), including validation: median of 50 (f64, q) resp. 5 (oracle) calls;
-    also the conventional law's f64 update."""
+    also the conventional law's f64 update and the norm-optimal rows
+    (`_norm_optimal_update_us`)."""
     from ilc_core.gain_design import design_learning_gains, jacobian_bounds
     from ilc_core.ilc import ConventionalLaw, ProposedLaw
     from ilc_core.model import ClutchModel
@@ -157,6 +158,28 @@ def ilc_update_us() -> dict:
             times.append((clock() - t0) / 1e3)
         result[name] = float(np.median(times))
     result["oracle/f64"] = result["oracle"] / result["f64"]
+    result.update(_norm_optimal_update_us(cfg, ref, current, torque, x_hat))
+    return result
+
+
+def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
+    """`ilc_update_us` rows of the norm-optimal law (default [norm_optimal], one
+    N = 400 trial, validation included): norm_optimal = compiled (linearisation
+    along x_hat, O(N) Riccati sweeps), median of 50 calls; norm_optimal_oracle =
+    G formed explicitly and solved densely, median of 3 calls."""
+    from .methods import build_method
+
+    clock = time.perf_counter_ns
+    result = {}
+    for name, kernel, runs in (("norm_optimal", "f64", 50), ("norm_optimal_oracle", "oracle", 3)):
+        law = build_method(cfg, "norm-optimal", kernel=kernel, shared=(ref, None)).law.law
+        times = []
+        for _ in range(runs):
+            t0 = clock()
+            law.update_arrays(current, torque, x_hat, beta=law.beta_profile(1))
+            times.append((clock() - t0) / 1e3)
+        result[name] = float(np.median(times))
+    result["norm_optimal_oracle/norm_optimal"] = result["norm_optimal_oracle"] / result["norm_optimal"]
     return result
 
 
