@@ -9,7 +9,8 @@ Layout of an output folder:
     <method>/final_input.csv, <method>/trial_first.csv, <method>/trial_last.csv
     fig_torque.png          torque vs reference over selected trials (paper Figs. 3a, 4a)
     fig_piston.png          piston position vs reference (paper Fig. 4b)
-    fig_errors.png          RMSE and max error vs iteration (paper Figs. 3b, 5a)
+    fig_errors.png          RMSE and max error vs iteration (paper Figs. 3b, 5a), and the max
+                            error of the first 30 trials with the 5 and 2 N m marks of SPEC §7
     fig_inputs.png          initial and final input (paper Figs. 3c, 5b)
 """
 from __future__ import annotations
@@ -26,8 +27,10 @@ from .learning import LearningResult
 TRIAL_HEADER = ["t_s", "current_ma", "torque_meas_nm", "torque_true_nm", "torque_ref_nm",
                 "piston_pos_m", "piston_hat_m", "piston_ref_m", "chamber_pressure_pa", "spool_pos_m"]
 
-METHOD_STYLE = {"proposed": "tab:blue", "conventional": "tab:red", "plead": "tab:green",
-                "proposed-literal": "tab:purple", "conventional-literal": "tab:orange"}
+METHOD_STYLE = {"proposed": "tab:blue", "norm-optimal": "black", "conventional": "tab:red",
+                "plead": "tab:green", "proposed-literal": "tab:purple", "conventional-literal": "tab:orange"}
+#: trials shown in the detail panel of fig_errors.png (what a calibration bench pays for)
+FIRST_TRIALS = 30
 
 
 def _color(method: str, k: int) -> str:
@@ -119,19 +122,32 @@ def plot_all(out: Path, results: Mapping[str, LearningResult], torque_ref: np.nd
         plt.close(fig)
         paths.append(out / fname)
 
-    # Figs. 3b / 5a: RMSE and max error vs iteration
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.0))
+    # Figs. 3b / 5a: RMSE and max error vs iteration; third panel: the first trials,
+    # where the trial-efficiency metrics of SPEC §7 are decided
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), gridspec_kw={"width_ratios": [1, 1, 1.1]})
+    first = min(FIRST_TRIALS, max(r.iterations for r in results.values()))
     for k, name in enumerate(names):
         res = results[name]
         it = np.arange(1, res.iterations + 1)
         axes[0].semilogy(it, res.rmse_nm, color=_color(name, k), lw=1.2, label=name)
         axes[1].semilogy(it, res.max_error_nm, color=_color(name, k), lw=1.2, label=name)
+        m = min(first, res.iterations)
+        axes[2].semilogy(it[:m], res.max_error_nm[:m], color=_color(name, k), lw=1.2, marker="o",
+                         ms=3.0, label=name)
     axes[0].set_ylabel("RMSE [N m]")
     axes[1].set_ylabel("max |error| [N m]")
+    axes[2].set_ylabel("max |error| [N m]")
+    axes[2].set_title(f"first {first} trials")
+    for level in (5.0, 2.0):
+        axes[2].axhline(level, color="0.5", lw=0.8, ls="--")
+        axes[2].annotate(f"{level:g} N m", (first, level), textcoords="offset points", xytext=(-4, 3),
+                         ha="right", fontsize=7, color="0.4")
+    axes[2].set_xlim(0.5, first + 0.5)
+    axes[2].set_xticks([t for t in (1, 5, 10, 15, 20, 25, 30) if t <= first])
     for ax in axes:
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig_errors.png", dpi=110)
     plt.close(fig)
