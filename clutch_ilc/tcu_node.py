@@ -192,16 +192,17 @@ class TcuNode:
         at `deadline`; None at `quiet_until` (a lockstep retry is due)."""
         while True:
             now = self.clock.now()
-            if quiet_until is not None and now >= quiet_until and now < deadline:
-                return None
             remaining = deadline - now
             if remaining <= 0:
                 raise BusTimeout(f"no {what} from the ECU within {self.answer_timeout_s:g} s "
                                  f"({self._where})")
+            wait = min(remaining, 0.1)
             if quiet_until is not None:
-                remaining = min(remaining, max(quiet_until - now, 0.0))
-            msg = self._recv(min(remaining, 0.1))
+                wait = min(wait, max(quiet_until - now, 0.0))
+            msg = self._recv(wait)  # looks at the bus at least once, even when the quiet time is up
             if msg is None:
+                if quiet_until is not None and self.clock.now() >= quiet_until:
+                    return None
                 continue
             d = self.codec.decode(msg)
             if d.name == STATUS:

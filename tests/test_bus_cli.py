@@ -24,6 +24,23 @@ def run_cli(args, tmp_path, **kw):
     return subprocess.run(CLI + args, capture_output=True, text=True, cwd=tmp_path, timeout=300, **kw)
 
 
+class InProcess:
+    """`main()` in this process (no interpreter start-up), its stderr captured."""
+
+    def __init__(self, returncode, stderr):
+        self.returncode, self.stderr = returncode, stderr
+
+
+@pytest.fixture
+def run_main(capsys, monkeypatch):
+    def run(args, cwd):
+        monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        code = main(args)
+        return InProcess(code, capsys.readouterr().err)
+    return run
+
+
 def one_line_error(proc) -> str:
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -51,9 +68,9 @@ def test_learn_runs_over_the_virtual_bus_by_default(tmp_path, capsys):
 
 
 @pytest.mark.skipif(_vcan0_available(), reason="vcan0 exists here; the failure message is for kernels without it")
-def test_socketcan_without_vcan0_is_one_line_with_the_recipe(tmp_path):
-    line = one_line_error(run_cli(["learn", "--interface", "socketcan", "--channel", "vcan0",
-                                   "--iterations", "1", "--out", "r"], tmp_path))
+def test_socketcan_without_vcan0_is_one_line_with_the_recipe(tmp_path, run_main):
+    line = one_line_error(run_main(["learn", "--interface", "socketcan", "--channel", "vcan0",
+                                    "--iterations", "1", "--out", "r"], tmp_path))
     assert "socketcan:vcan0" in line and "ip link add dev vcan0 type vcan" in line
 
 
@@ -63,13 +80,13 @@ def test_socketcan_without_vcan0_is_one_line_with_the_recipe(tmp_path):
     (["--log", "frames.xyz"], "unknown log format"),
     (["--ecu", "bus", "--ecu-wait", "0.3"], "start an ECU with `clutch-ilc ecu --interface virtual --channel"),
 ])
-def test_bad_bus_input_is_one_line(tmp_path, args, expect):
-    line = one_line_error(run_cli(["learn", "--iterations", "1", "--out", "r", "--no-plots", *args], tmp_path))
+def test_bad_bus_input_is_one_line(tmp_path, run_main, args, expect):
+    line = one_line_error(run_main(["learn", "--iterations", "1", "--out", "r", "--no-plots", *args], tmp_path))
     assert expect in line
 
 
-def test_no_ecu_names_interface_and_channel(tmp_path):
-    line = one_line_error(run_cli(["compare", "--methods", "plead", "--iterations", "1", "--out", "r",
+def test_no_ecu_names_interface_and_channel(tmp_path, run_main):
+    line = one_line_error(run_main(["compare", "--methods", "plead", "--iterations", "1", "--out", "r",
                                    "--interface", "virtual", "--channel", "nobody-here", "--ecu", "bus",
                                    "--ecu-wait", "0.2"], tmp_path))
     assert "virtual:nobody-here" in line and "--channel nobody-here" in line and "0.2 s" in line
@@ -199,11 +216,11 @@ def test_learn_against_an_ecu_process_on_vcan0(tmp_path):
     assert a["methods"]["proposed"]["max_error_nm"] == b["methods"]["proposed"]["max_error_nm"]
 
 
-def test_a_run_that_cannot_reach_its_ecu_writes_nothing(tmp_path):
-    one_line_error(run_cli(["learn", "--iterations", "1", "--out", "r", "--ecu", "bus", "--ecu-wait", "0.2"],
-                           tmp_path))
+def test_a_run_that_cannot_reach_its_ecu_writes_nothing(tmp_path, run_main):
+    one_line_error(run_main(["learn", "--iterations", "1", "--out", "r", "--ecu", "bus", "--ecu-wait", "0.2"],
+                            tmp_path))
     assert not any((tmp_path / "r").rglob("*"))  # no config.toml or run.json blocking the next run
-    assert run_cli(["learn", "--iterations", "1", "--out", "r", "--no-plots", "--quiet"], tmp_path).returncode == 0
+    assert run_main(["learn", "--iterations", "1", "--out", "r", "--no-plots", "--quiet"], tmp_path).returncode == 0
 
 
 def test_python_cans_own_configuration_is_used(tmp_path):

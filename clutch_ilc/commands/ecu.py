@@ -42,10 +42,15 @@ def run_ecu(args) -> int:
     bus_cfg = _bus.bus_config(args)
     clock = MonotonicClock()
     bus = _bus.open_bus(bus_cfg, args.log, inject=args.inject, clock=clock)
+    try:
+        node = EcuNode(bus, make_plant(cfg), clock, realtime=args.realtime,
+                       send_bench_truth=not args.no_bench_truth)
+    except BaseException:
+        bus.shutdown()
+        raise
     stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    node = EcuNode(bus, make_plant(cfg), clock, realtime=args.realtime,
-                   send_bench_truth=not args.no_bench_truth)
+    # Ctrl-C and SIGTERM stop the loop between two frames: the node never stops halfway through a tick
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     mode = "real time 1 kHz" if args.realtime else "lockstep"
     faults = bus.spec if isinstance(bus, FaultyBus) else None  # --inject
     print(f"clutch-ilc ecu: serving on {_bus.describe(bus_cfg)} ({mode}, seed {cfg.noise.seed}"
@@ -56,7 +61,8 @@ def run_ecu(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         bus.shutdown()
     c = node.counters
     print(f"clutch-ilc ecu: stopped after {c.trials_done} trials done ({c.trials_started} started), "

@@ -38,8 +38,7 @@ def _common(p) -> None:
                    help="TOML file overriding any subset of the default configuration")
     p.add_argument("--kernel", choices=("f64", "q"), default="f64",
                    help="controller kernels: float64 (default) or fixed point (observer, proposed "
-                        "and conventional laws; plead and norm-optimal have no fixed-point version "
-                        "and stay float64)")
+                        "and conventional laws; plead has no fixed-point version and stays float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",
@@ -239,6 +238,12 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
     setups = {}
     n = cfg.learning.iterations
     started = time.perf_counter()
+    if not args.no_bus:  # bad bus options fail before the observer design, not after
+        _bus.bus_config(args)
+        _bus.fault_spec(args.inject)
+        if args.log is not None and args.log.suffix.lower() not in _bus.LOG_SUFFIXES:
+            raise ConfigError(f"--log {args.log}: unknown log format {args.log.suffix!r} "
+                              f"(known: {', '.join(_bus.LOG_SUFFIXES)})")
     shared = shared_setup(cfg, kernel=args.kernel)
     run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
                 "kernel": args.kernel, "python": platform.python_version(), "numpy": np.__version__}
@@ -338,11 +343,6 @@ def _print_bus(summary: dict) -> None:
         misses = "n/a" if t["deadline_misses"] is None else t["deadline_misses"]
         print(f"  {name}: period jitter median {j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms; "
               f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)")
-
-
-def _opt(value, fmt: str) -> str:
-    """A metric that may be missing (None: never reached, or the run is too short) as '-'."""
-    return "-" if value is None else format(value, fmt)
 
 
 def format_table(summary: dict) -> str:
