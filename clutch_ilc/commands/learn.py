@@ -38,7 +38,8 @@ def _common(p) -> None:
                    help="TOML file overriding any subset of the default configuration")
     p.add_argument("--kernel", choices=("f64", "q"), default="f64",
                    help="controller kernels: float64 (default) or fixed point (observer, proposed "
-                        "and conventional laws; plead has no fixed-point version and stays float64)")
+                        "and conventional laws; plead and norm-optimal have no fixed-point version "
+                        "and stay float64)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",
@@ -343,6 +344,11 @@ def _print_bus(summary: dict) -> None:
         misses = "n/a" if t["deadline_misses"] is None else t["deadline_misses"]
         print(f"  {name}: period jitter median {j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms; "
               f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)")
+
+
+def _opt(value, fmt: str) -> str:
+    """A metric that may be missing (None: never reached, or the run is too short) as '-'."""
+    return "-" if value is None else format(value, fmt)
 
 
 def format_table(summary: dict) -> str:
