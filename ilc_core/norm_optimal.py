@@ -225,9 +225,10 @@ class NormOptimalLaw(_LawBase):
     qfilter : the zero-phase Q-filter on the torque error.
     kernel : "f64" (compiled), "oracle" (dense NumPy) or "q" (runs "f64": no fixed-point version).
 
-    `update(trial)` uses the trial's number `trial.trial` when the stored trial
-    carries one and otherwise counts its own calls since `reset()`, so a run
-    that replays or resumes should pass trials that carry their number.
+    `update(trial)` uses the trial's number (`trial.number`, 1-based, as the
+    learning loop's StoredTrial carries it) when it is set (> 0) and otherwise
+    counts its own calls since `reset()`, so a run that replays or resumes
+    gets the step of the trial it is at.
     """
 
     name = "norm-optimal"
@@ -255,8 +256,8 @@ class NormOptimalLaw(_LawBase):
         self._count = 0
 
     def update(self, trial) -> np.ndarray:
-        number = getattr(trial, "trial", None)
-        self._count = int(number) if number is not None else self._count + 1
+        number = getattr(trial, "number", 0) or 0
+        self._count = int(number) if number > 0 else self._count + 1
         return self.update_arrays(trial.current, trial.torque_meas, trial.x_hat,
                                   beta=self.beta_profile(self._count))
 

@@ -206,7 +206,7 @@ class _Trial:
     def __init__(self, current, torque_meas, x_hat, trial=None):
         self.current, self.torque_meas, self.x_hat = current, torque_meas, x_hat
         if trial is not None:
-            self.trial = trial
+            self.number = trial  # as the learning loop's StoredTrial carries it
 
 
 def test_update_follows_the_schedule_by_trial_number(trial):

@@ -206,3 +206,32 @@ def test_a_trial_discarded_again_and_again_stops_the_run_with_its_checkpoint(cfg
         run_learning_on(source, s.law, s.reference.torque, s.reference.piston_position, s.u0, 10,
                         checkpoint=save)
     assert saved == [1, 2, 3] and _trial_of(ck) == 3
+
+
+@pytest.mark.parametrize("method", ["norm-optimal", "plead"])
+def test_resuming_from_a_checkpoint_continues_every_law_exactly(cfg_shared, tmp_path, method):
+    """A law whose step depends on the trial (norm-optimal's beta_i) resumes at the right step."""
+    cfg, shared = cfg_shared
+    n = 12
+
+    def run(iterations, **kw):
+        s = build_method(cfg, method, shared=shared)
+        return run_learning_on(DirectTrials(make_plant(cfg), s.observer), s.law, s.reference.torque,
+                               s.reference.piston_position, s.u0, iterations, **kw)
+
+    whole = run(n)
+    ck = tmp_path / checkpoint.NAME
+    meta = {"method": method, "config_sha256": checkpoint.config_digest(cfg)}
+    calls = []
+
+    def save(result, i, u):
+        calls.append(i)
+        if i == 5:  # "killed" after trial 5: only this checkpoint survives
+            checkpoint.save(ck, result, i, u, meta)
+
+    run(n, checkpoint=save)
+    state = checkpoint.load(ck, meta)
+    resumed = run(n, resume=state[:3])
+    assert calls == list(range(1, n + 1))
+    assert resumed.max_error_nm == whole.max_error_nm and resumed.rmse_nm == whole.rmse_nm
+    np.testing.assert_array_equal(resumed.u_final, whole.u_final)
