@@ -189,8 +189,11 @@ def campaign_runs_per_s() -> dict:
     LocalCluster of 1 and of 2 worker processes ("1", "2"; "speedup" = 2 / 1),
     8 runs of the proposed law on plant variants 0-7 (SPEC §9), 100 trials
     each, default configuration; timed from submission to the last row,
-    after every worker has built its observer.  The slowest entry (~30 s):
-    two clusters are started, and the runs take whole seconds."""
+    after every worker has built its observer.  run_s_1, run_s_2: mean
+    seconds of one run inside its worker; run_s_2 well above run_s_1 means
+    the second core was busy with other work (a shared machine), not that
+    Dask costs.  The slowest entry (~30 s): two clusters are started, and
+    the runs take whole seconds."""
     from .campaign import measure_throughput
 
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)

@@ -831,7 +831,10 @@ def measure_throughput(workers: Sequence[int] = (1, 2), runs: int = 8, iteration
     `iterations` trials each), timed from submission to the last result,
     after each worker has built its reference and observer (a per-worker
     cost paid once per campaign).  Returns {"K": runs/s, ..., "speedup":
-    last/first, "runs", "iterations"}."""
+    last/first, "run_s_K": mean wall time of one run inside its worker,
+    "runs", "iterations"}.  On a shared machine read the two together: a
+    run_s_2 well above run_s_1 means the second core was busy with other
+    work, not that the orchestration costs."""
     from .config import load_config
 
     spec = CampaignSpec(variants=runs, seeds=(0,), methods=(method,), iterations=iterations)
@@ -849,6 +852,7 @@ def measure_throughput(workers: Sequence[int] = (1, 2), runs: int = 8, iteration
         if failed:
             raise ClutchIlcError(f"throughput run failed: {failed[0]}")
         result[str(k)] = len(plan) / wall
+        result[f"run_s_{k}"] = float(np.mean([r["wall_time_s"] for r in rows]))
     ks = [str(k) for k in workers]
     result["speedup"] = result[ks[-1]] / result[ks[0]]
     result["runs"] = len(plan)

@@ -118,6 +118,18 @@ def test_trials_to_and_max_error_at():
     assert cp.max_error_at(mx[:9], 10) is None
 
 
+def test_fallback_metrics_agree_with_clutch_ilc_metrics():
+    from clutch_ilc import metrics
+    if not hasattr(metrics, "trial_efficiency"):
+        pytest.skip("clutch_ilc.metrics has no trial_efficiency yet: the campaign's own versions are used")
+    rng = np.random.default_rng(5)
+    for mx in ([9.0, 6.0, 4.0, 3.0, 6.0, 4.0, 1.5, 1.9, 1.2, 1.1, 1.0], [1.0, 3.0], [5.0] * 12,
+               list(8 * np.exp(-np.arange(40) / 9) + rng.uniform(0, 1, 40))):
+        ours = {**{k: cp.trials_to(mx, x) for k, x in cp.TRIALS_TO.items()},
+                "max_error_at_10": cp.max_error_at(mx, 10)}
+        assert ours == metrics.trial_efficiency(mx)
+
+
 def test_row_metrics_prefer_the_summary_values():
     summary = {"max_error_nm": [9.0, 1.0], "rmse_nm": [3.0, 0.5], "converged_max_error_nm": 5.0,
                "converged_rmse_nm": 1.75, "monotonic": True, "input_roughness": 0.1}
