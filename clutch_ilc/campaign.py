@@ -58,8 +58,8 @@ log = logging.getLogger(__name__)
 ROW_VERSION = 1
 #: the [plant] keys a variant draws (SPEC §9), as they appear in every row
 PLANT_KEYS = (*VARIANT_FACTORS, "I_0_offset_ma")
-#: thresholds of the trial-efficiency metrics (SPEC §7) [N m]
-TRIALS_TO = {"trials_to_5nm": 5.0, "trials_to_2nm": 2.0}
+#: the trial-efficiency metrics of SPEC §7 that count trials (None: never got there)
+TRIALS_TO = ("trials_to_5nm", "trials_to_2nm")
 #: a run counts as converged in the summary when its converged max error is below this [N m]
 CONVERGED_NM = 2.0
 JOURNAL = "runs.jsonl"
@@ -216,27 +216,10 @@ def plan_runs(spec: CampaignSpec, base: Config) -> tuple[list[RunSpec], dict[int
 
 # ------------------------------------------------------------- one run
 
-def trials_to(max_errors: Sequence[float], threshold_nm: float) -> int | None:
-    """SPEC §7 `trials_to_X`: the first 1-based trial i with MAX_j <= X for
-    every j >= i, None if the last trial is above X."""
-    above = np.flatnonzero(np.asarray(max_errors, dtype=float) > threshold_nm)
-    n = len(max_errors)
-    if n == 0 or (above.size and above[-1] == n - 1):
-        return None
-    return int(above[-1]) + 2 if above.size else 1
-
-
-def max_error_at(max_errors: Sequence[float], trial: int = 10) -> float | None:
-    """SPEC §7 MAX_10: the max error of 1-based trial `trial` [N m], None if the run is shorter."""
-    return float(max_errors[trial - 1]) if len(max_errors) >= trial else None
-
-
 def row_metrics(summary: dict) -> dict:
-    """The per-run numbers of a row from `LearningResult.summary()`.  The
-    trial-efficiency metrics are taken from the summary where it has them
-    (clutch_ilc.metrics), else computed here by SPEC §7."""
+    """The per-run numbers of a row from `LearningResult.summary()` (SPEC §7,
+    computed by clutch_ilc.metrics), plus the per-trial max error and RMSE."""
     mx = [float(v) for v in summary["max_error_nm"]]
-    fallback = {**{k: trials_to(mx, x) for k, x in TRIALS_TO.items()}, "max_error_at_10": max_error_at(mx, 10)}
     row = {
         "initial_max_error_nm": mx[0],
         "converged_max_error_nm": float(summary["converged_max_error_nm"]),
@@ -244,9 +227,9 @@ def row_metrics(summary: dict) -> dict:
         "monotonic": bool(summary["monotonic"]),
         "input_roughness": float(summary["input_roughness"]),
     }
-    for k, v in fallback.items():
-        got = summary.get(k, v)
-        row[k] = None if got is None else (int(got) if k.startswith("trials_to") else float(got))
+    for k in (*TRIALS_TO, "max_error_at_10"):
+        v = summary[k]
+        row[k] = None if v is None else (int(v) if k in TRIALS_TO else float(v))
     row["max_error_nm_per_trial"] = mx
     row["rmse_nm_per_trial"] = [float(v) for v in summary["rmse_nm"]]
     return row

@@ -106,37 +106,14 @@ def test_variant_draw_refuses_bad_arguments(kw):
 
 # ------------------------------------------------------------ metrics, plan
 
-def test_trials_to_and_max_error_at():
-    mx = [9.0, 6.0, 4.0, 3.0, 6.0, 4.0, 1.5, 1.9, 1.2, 1.1, 1.0]
-    assert cp.trials_to(mx, 5.0) == 6
-    assert cp.trials_to(mx, 2.0) == 7
-    assert cp.trials_to(mx, 1.0) == 11          # only the last trial, which is exactly at X
-    assert cp.trials_to(mx, 0.5) is None
-    assert cp.trials_to([1.0, 1.0], 2.0) == 1
-    assert cp.trials_to([1.0, 3.0], 2.0) is None
-    assert cp.max_error_at(mx, 10) == 1.1
-    assert cp.max_error_at(mx[:9], 10) is None
-
-
-def test_fallback_metrics_agree_with_clutch_ilc_metrics():
-    from clutch_ilc import metrics
-    if not hasattr(metrics, "trial_efficiency"):
-        pytest.skip("clutch_ilc.metrics has no trial_efficiency yet: the campaign's own versions are used")
-    rng = np.random.default_rng(5)
-    for mx in ([9.0, 6.0, 4.0, 3.0, 6.0, 4.0, 1.5, 1.9, 1.2, 1.1, 1.0], [1.0, 3.0], [5.0] * 12,
-               list(8 * np.exp(-np.arange(40) / 9) + rng.uniform(0, 1, 40))):
-        ours = {**{k: cp.trials_to(mx, x) for k, x in cp.TRIALS_TO.items()},
-                "max_error_at_10": cp.max_error_at(mx, 10)}
-        assert ours == metrics.trial_efficiency(mx)
-
-
-def test_row_metrics_prefer_the_summary_values():
+def test_row_metrics_take_the_summary_values():
     summary = {"max_error_nm": [9.0, 1.0], "rmse_nm": [3.0, 0.5], "converged_max_error_nm": 5.0,
-               "converged_rmse_nm": 1.75, "monotonic": True, "input_roughness": 0.1}
+               "converged_rmse_nm": 1.75, "monotonic": True, "input_roughness": 0.1,
+               "trials_to_5nm": 2, "trials_to_2nm": None, "max_error_at_10": 7.0}
     row = cp.row_metrics(summary)
-    assert (row["trials_to_5nm"], row["trials_to_2nm"], row["max_error_at_10"]) == (2, 2, None)
-    row = cp.row_metrics({**summary, "trials_to_5nm": 1, "trials_to_2nm": None, "max_error_at_10": 7.0})
-    assert (row["trials_to_5nm"], row["trials_to_2nm"], row["max_error_at_10"]) == (1, None, 7.0)
+    assert (row["trials_to_5nm"], row["trials_to_2nm"], row["max_error_at_10"]) == (2, None, 7.0)
+    assert row["initial_max_error_nm"] == 9.0 and row["max_error_nm_per_trial"] == [9.0, 1.0]
+    assert row["rmse_nm_per_trial"] == [3.0, 0.5] and row["monotonic"] is True
 
 
 def test_plan_keys_and_hash(base):
@@ -414,3 +391,5 @@ def test_cli_outputs_and_a_row_reruns_alone_with_learn(small_toml, tmp_path, cap
     assert alone["rmse_nm"] == row["rmse_nm_per_trial"]
     assert alone["converged_max_error_nm"] == row["converged_max_error_nm"]
     assert alone["monotonic"] == row["monotonic"]
+    for k in ("trials_to_5nm", "trials_to_2nm", "max_error_at_10", "input_roughness"):
+        assert alone[k] == row[k]
