@@ -99,10 +99,15 @@ class PhasedSchedule:
             raise ConfigError(f"phase split at {self.t_split!r} s with blend {self.blend_s!r} s: "
                               f"both must be finite, the blend > 0")
 
-    def profile(self, trial: int, t: np.ndarray) -> np.ndarray:
-        """beta_i(t_k) for the update after trial `trial`, shape of t [s]."""
-        after = 0.5 * (1.0 + np.tanh(0.5 * (np.asarray(t, dtype=float) - self.t_split) / self.blend_s))
-        return self.fill.beta(trial) * (1.0 - after) + self.ramp.beta(trial) * after
+    def after(self, t: np.ndarray) -> np.ndarray:
+        """The ramp's share of the step at t [s]: a logistic, 0 well before t_split, 1 well after."""
+        return 0.5 * (1.0 + np.tanh(0.5 * (np.asarray(t, dtype=float) - self.t_split) / self.blend_s))
+
+    def profile(self, trial: int, t: np.ndarray, after: np.ndarray | None = None) -> np.ndarray:
+        """beta_i(t_k) for the update after trial `trial`, shape of t [s] (`after`: `self.after(t)`)."""
+        w = self.after(t) if after is None else after
+        fill = self.fill.beta(trial)
+        return fill + (self.ramp.beta(trial) - fill) * w
 
     def describe(self) -> dict:
         return {"fill": asdict(self.fill), "ramp": asdict(self.ramp), "t_split_s": self.t_split,
@@ -247,6 +252,7 @@ class NormOptimalLaw(_LawBase):
                               f"got {type(schedule).__name__}")
         self.y_ref0 = np.ascontiguousarray(reference.torque, dtype=np.float64)
         self.t = np.asarray(reference.t, dtype=float)
+        self._after = schedule.after(self.t) if isinstance(schedule, PhasedSchedule) else None
         self._work_no = np.empty(WORK_PER_TICK * self.n)
         self._du = np.empty(self.n)
         self._count = 0
@@ -264,7 +270,7 @@ class NormOptimalLaw(_LawBase):
     def beta_profile(self, trial: int) -> np.ndarray:
         """The step beta_i(t_k) (N,) of the update after trial `trial` (1-based)."""
         if isinstance(self.schedule, PhasedSchedule):
-            return self.schedule.profile(trial, self.t)
+            return self.schedule.profile(trial, self.t, self._after)
         return np.full(self.n, self.schedule.beta(trial))
 
     def update_arrays(self, u, y, x_hat, *, beta=1.0) -> np.ndarray:
