@@ -30,6 +30,7 @@ import numpy as np
 from ilc_core.errors import ClutchIlcError
 
 from .learning import LearningResult
+from .report import json_default
 
 FORMAT = 1
 NAME = "checkpoint.npz"
@@ -50,7 +51,7 @@ def save(path: Path, result: LearningResult, trial: int, u_next: np.ndarray, met
                    "diagnostics": result.diagnostics, "law": result.law, "metrics_from": result.metrics_from,
                    "discarded": result.discarded, "snapshots": sorted(result.trials)},
     }
-    arrays = {"meta": np.array(json.dumps(doc, default=_json_default)), "u_next": np.asarray(u_next, float),
+    arrays = {"meta": np.array(json.dumps(doc, default=json_default)), "u_next": np.asarray(u_next, float),
               "u_initial": np.asarray(result.u_initial, float), "t": np.asarray(result.t, float)}
     for i, signals in result.trials.items():
         for key, values in signals.items():
@@ -136,11 +137,3 @@ def config_differences(a, b) -> list[str]:
 def _short(v) -> str:
     s = repr(v)
     return s[:19] + "...'" if isinstance(v, str) and len(v) > 20 else s
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)

@@ -44,11 +44,12 @@ def write_summary(out: Path, results: Mapping[str, LearningResult], *, seed: int
                "methods": {name: r.summary() for name, r in results.items()}}
     if extra:
         summary.update(extra)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=json_default))
     return summary
 
 
-def _json_default(o):
+def json_default(o):
+    """`json.dumps(default=...)` for NumPy scalars and arrays."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
