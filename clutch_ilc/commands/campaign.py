@@ -45,8 +45,9 @@ def add_subparser(sub) -> None:
                     "dask.distributed: a local cluster of worker processes by default, or an existing "
                     "cluster with --scheduler.  Writes runs.parquet, runs.csv, campaign.json, the "
                     "figures and variants/vJJJJ.toml into --out; re-running with the same --out skips "
-                    "finished runs.  Any row reruns alone with: clutch-ilc learn --config "
-                    "OUT/variants/vJJJJ.toml --seed SEED --method METHOD.")
+                    "finished runs.  Any row reruns alone, with the same numbers, with: clutch-ilc "
+                    "learn --no-bus --config OUT/variants/vJJJJ.toml --seed SEED --method METHOD "
+                    "(over the bus they agree up to the DBC's quantisation).")
     p.add_argument("--variants", type=int, default=100, metavar="N",
                    help="plant variants 0..N-1 (default: 100)")
     p.add_argument("--seeds", default="0-2", metavar="S0-S1",
