@@ -134,3 +134,38 @@ def test_realtime_heavy_loss_stops_the_run_rather_than_learning_from_it(cfg, sha
 
     with pytest.raises(RunStopped, match=r"trial 1 discarded 5 times in a row .*budget of 20 bad ticks"):
         learn(cfg, shared, realtime=True, spec="drop=0.03,seed=11", trials=3)
+
+
+def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, shared):
+    """MEAS_TIMEOUT_TICKS ticks without a valid ECU_ClutchMeas: abort sent, trial discarded."""
+    from clutch_ilc.tcu_node import MEAS_TIMEOUT_TICKS, TrialAborted
+
+    ch = f"faults-{next(_channels)}"
+    clock = ManualClock()
+    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
+    try:
+        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=True)
+        ecu.poll()
+        tcu = TcuNode(tcu_bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=True, pump=ecu.service)
+        tcu.wait_for_ecu(1.0)
+        ecu.send_bench_truth = False
+        real_send = ecu.bus.send
+
+        def ecu_send(msg, timeout=None):  # the ECU's measurements stop after tick 100
+            if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > 100:
+                return
+            real_send(msg, timeout)
+
+        ecu.bus.send = ecu_send
+        tcu.expect_bench_truth = False
+        with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
+            tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+        assert exc.value.reason == "meas_timeout"
+        # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
+        late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
+        assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
+        ecu.service()
+        assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
+    finally:
+        tcu_bus.shutdown()
+        ecu_bus.shutdown()
