@@ -9,6 +9,14 @@ from ilc_core._physics cimport ClutchModel
 cdef enum:
     PADLEN = 9          # filtfilt's default 3 * max(len(a), len(b)) for a biquad
 
+cdef inline double clip(double v, double lo, double hi) noexcept nogil:
+    """v limited to [lo, hi] (the input limits of every update)."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
 cdef void filtfilt2(const double* b, const double* a, const double* zi, const double* x,
                     Py_ssize_t n, double* ext, double* out) noexcept nogil
 cdef double deriv1(const double* s, Py_ssize_t n, Py_ssize_t k, double Ts) noexcept nogil

@@ -58,14 +58,6 @@ cdef inline double deriv2(const double* s, Py_ssize_t n, Py_ssize_t k, double Ts
     return (s[k + 1] - 2.0 * s[k] + s[k - 1]) / (Ts * Ts)
 
 
-cdef inline double clip(double v, double lo, double hi) noexcept nogil:
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
-
-
 cdef void proposed_update(const ClutchModel* m, Py_ssize_t n, const double* u, const double* y,
                           const double* x_hat, const double* y_ref, const double* z_ref,
                           const double* G, const double* b, const double* a, const double* zi,

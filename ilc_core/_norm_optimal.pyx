@@ -17,7 +17,7 @@ the difference penalty a cross term, one backward Riccati sweep (3 x 3) and
 one forward sweep, O(N).  `ilc_core.norm_optimal` holds the Python layer and
 the dense NumPy oracle this kernel is tested against.
 """
-from ilc_core._ilc cimport filtfilt2
+from ilc_core._ilc cimport clip, filtfilt2
 from ilc_core._physics cimport ClutchModel, Flow, model_from_params, piston_flow, torque_d1
 
 
@@ -129,14 +129,6 @@ cdef void riccati_solve(Py_ssize_t n, const double* A, const double* B, const do
         x1 = a10 * x0 + a11 * x1 + B[2 * k + 1] * d
         x0 = n0
         p = d
-
-
-cdef inline double clip(double v, double lo, double hi) noexcept nogil:
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
 
 
 cdef void norm_optimal_update(const ClutchModel* m, Py_ssize_t n, const double* u, const double* y,
