@@ -108,9 +108,17 @@ def open_bus(cfg: dict, log_path: Path | None = None, inject=None, clock=None):
     return FaultyBus(bus, spec, clock)
 
 
+def check_log_path(log_path: Path | None) -> None:
+    """One line (ConfigError) for a --log file whose suffix names no python-can writer."""
+    if log_path is not None and log_path.suffix.lower() not in LOG_SUFFIXES:
+        raise ConfigError(f"--log {log_path}: unknown log format {log_path.suffix!r} "
+                          f"(known: {', '.join(LOG_SUFFIXES)})")
+
+
 def _open_logged(cfg: dict, log_path: Path | None):
     import can
 
+    check_log_path(log_path)
     try:
         if cfg.get("interface") == "virtual":
             # python-can's virtual interface, minus its deepcopy per frame (can_bridge.virtual)
@@ -125,10 +133,6 @@ def _open_logged(cfg: dict, log_path: Path | None):
         return bus
     from can_bridge.recorder import RecordingBus, open_writer
 
-    if log_path.suffix.lower() not in LOG_SUFFIXES:
-        bus.shutdown()
-        raise ConfigError(f"--log {log_path}: unknown log format {log_path.suffix!r} "
-                          f"(known: {', '.join(LOG_SUFFIXES)})")
     try:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         writer = open_writer(log_path)

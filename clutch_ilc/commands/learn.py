@@ -149,13 +149,21 @@ def _resolve(args, asked_methods: list[str] | None) -> tuple:
 class _Trials:
     """The trial path of a run: direct, or over the bus with the ECU where it is.
 
-    Opens the bus(es) on entry (this is CLI code: the only place a bus is
-    opened) and closes them on exit, whatever happened."""
+    Checks the bus options when made (so bad ones fail before the observer
+    design), opens the bus(es) on entry (this is CLI code: the only place a
+    bus is opened) and closes them on exit, whatever happened."""
 
-    def __init__(self, cfg, args, observer):
-        self.cfg, self.args, self.observer = cfg, args, observer
-        self.buses, self.local_ecu, self.bus_cfg, self.sources = [], None, None, []
-        self.ecu_where = None
+    def __init__(self, cfg, args):
+        self.cfg, self.args = cfg, args
+        self.observer = None  # set before entering: the run's shared observer
+        self.buses, self.local_ecu, self.tcu_bus, self.ecu_where = [], None, None, None
+        self.bus_cfg = None
+        if not args.no_bus:
+            if args.ecu_wait <= 0:
+                raise ConfigError(f"--ecu-wait {args.ecu_wait}: must be > 0")
+            self.bus_cfg = _bus.bus_config(args)
+            _bus.fault_spec(args.inject)
+            _bus.check_log_path(args.log)
 
     def __enter__(self):
         args = self.args
@@ -163,19 +171,16 @@ class _Trials:
             return self
         from can_bridge.clock import MonotonicClock
 
-        from ..bus_session import BusTrials, LocalEcu
+        from ..bus_session import LocalEcu
         from ..tcu_node import BusTimeout, TcuNode
         from firmware_sim.ecu_node import EcuNode
 
-        if args.ecu_wait <= 0:
-            raise ConfigError(f"--ecu-wait {args.ecu_wait}: must be > 0")
-        self.bus_cfg = cfg = _bus.bus_config(args)
+        cfg = self.bus_cfg
         local = args.ecu == "local" or (args.ecu == "auto" and cfg["interface"] == "virtual")
         clock = MonotonicClock()
         try:
             # --inject acts on the TCU's frames only (both directions): one fault stream per run
-            tcu_bus = _bus.open_bus(cfg, args.log, inject=args.inject, clock=clock)
-            self.tcu_bus = tcu_bus
+            self.tcu_bus = tcu_bus = _bus.open_bus(cfg, args.log, inject=args.inject, clock=clock)
             self.buses.append(tcu_bus)
             if local:
                 ecu_bus = _bus.open_bus(cfg)
@@ -193,7 +198,6 @@ class _Trials:
                 raise BusTimeout(f"no ECU_Status on {_bus.describe(cfg)} within {args.ecu_wait:g} s: "
                                  f"start an ECU with `{_bus.ecu_command(cfg, args.realtime)}` "
                                  f"(or pass --ecu local)") from None
-            self._BusTrials = BusTrials
         except BaseException:
             self.__exit__(None, None, None)
             raise
@@ -204,9 +208,9 @@ class _Trials:
         if self.args.no_bus:
             # a fresh plant per method: the same seed, the same noise sequence
             return DirectTrials(make_plant(self.cfg), self.observer)
-        src = self._BusTrials(self._tcu)
-        self.sources.append(src)
-        return src
+        from ..bus_session import BusTrials
+
+        return BusTrials(self._tcu)
 
     def describe(self) -> dict:
         if self.args.no_bus:
@@ -217,7 +221,7 @@ class _Trials:
                 "bench_truth": not self.args.no_bench_truth}
         if self.args.log:
             info["log"] = str(self.args.log)
-        spec = getattr(getattr(self, "tcu_bus", None), "spec", None)
+        spec = getattr(self.tcu_bus, "spec", None)
         if spec is not None:  # a FaultyBus: what was injected, and how often
             info["inject"] = {"spec": str(spec), "counts": dict(self.tcu_bus.counts)}
         return info
@@ -239,16 +243,12 @@ def _run(cfg, methods: list[str], out: Path, args) -> dict:
     setups = {}
     n = cfg.learning.iterations
     started = time.perf_counter()
-    if not args.no_bus:  # bad bus options fail before the observer design, not after
-        _bus.bus_config(args)
-        _bus.fault_spec(args.inject)
-        if args.log is not None and args.log.suffix.lower() not in _bus.LOG_SUFFIXES:
-            raise ConfigError(f"--log {args.log}: unknown log format {args.log.suffix!r} "
-                              f"(known: {', '.join(_bus.LOG_SUFFIXES)})")
+    trials = _Trials(cfg, args)  # checks the bus options before the observer design
     shared = shared_setup(cfg, kernel=args.kernel)
+    trials.observer = shared[1]
     run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
                 "kernel": args.kernel, "python": platform.python_version(), "numpy": np.__version__}
-    with _Trials(cfg, args, shared[1]) as trials:  # the bus and the ECU first: a bad bus writes nothing
+    with trials:  # the bus and the ECU first: a bad bus writes nothing
         if not args.resume:  # written before the first trial, so a killed run can be resumed
             cfg.write(out / "config.toml")
             (out / "run.json").write_text(json.dumps({**run_info, "status": "running"}, indent=1))
