@@ -54,6 +54,7 @@ class MessageSupervisor:
         self.state = "no_data"
         self.reason = None          # why it is invalid: "timeout" or the last refusal
         self.refused = 0            # frames refused since creation
+        self.last_refusal = None    # why the last checked frame was refused (None: accepted)
         self._bad_run = self._good_run = 0
         self._deadline = None
         self._last_ok = None        # counter of the last accepted frame
@@ -88,7 +89,7 @@ class MessageSupervisor:
 
     def check(self, d, now: float) -> bool:
         """Account for frame `d` of this message at `now`; True if its values may be used."""
-        why = self.refusal(d)
+        why = self.last_refusal = self.refusal(d)
         if d.status not in REFUSED and not getattr(d, "out_of_range", ()) and d.counter is not None:
             self._last_rx = d.counter
             if why is None:

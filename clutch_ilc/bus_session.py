@@ -12,12 +12,12 @@ import threading
 
 from firmware_sim.ecu_node import EcuNode
 
-from .learning import TrialData
-from .tcu_node import BusTrial, TcuNode, timing_stats
+from .tcu_node import BusTrial, TcuNode, TrialTiming, timing_stats
 
 
 class BusTrials:
-    """Trial source over the bus: `run_trial(i, u)` plays trial i through `tcu`.
+    """Trial source over the bus: `run_trial(i, u)` plays trial i through `tcu`
+    and returns its `BusTrial` (a `TrialData`).
 
     Keeps every trial's timing (arrival of the measurements, the ECU's
     deadline misses) for `timing()`.
@@ -25,26 +25,16 @@ class BusTrials:
 
     def __init__(self, tcu: TcuNode):
         self.tcu = tcu
-        self.trials: list[BusTrial] = []
+        self.timings: list[TrialTiming] = []
 
-    def run_trial(self, trial: int, current) -> TrialData:
+    def run_trial(self, trial: int, current) -> BusTrial:
         bt = self.tcu.run_trial(trial, current)
-        self.trials.append(_timing_only(bt))
-        return TrialData(bt.t, bt.torque_meas, bt.x_hat, bt.torque_true, bt.piston_pos,
-                         bt.chamber_pressure, bt.spool_pos)
+        self.timings.append(bt.timing)
+        return bt
 
     def timing(self) -> dict:
         """Jitter and deadline misses over every trial played (tcu_node.timing_stats)."""
-        return timing_stats(self.trials, self.tcu.Ts)
-
-
-def _timing_only(bt: BusTrial) -> BusTrial:
-    # keep what the timing report needs, not 300 trials of signals
-    return BusTrial(t=bt.t[:0], current=bt.current[:0], torque_meas=bt.torque_meas[:0], x_hat=bt.x_hat[:0],
-                    torque_true=bt.torque_true[:0], piston_pos=bt.piston_pos[:0],
-                    chamber_pressure=bt.chamber_pressure[:0], spool_pos=bt.spool_pos[:0],
-                    arrival_s=bt.arrival_s, missing=bt.missing, ecu_deadline_misses=bt.ecu_deadline_misses,
-                    ecu_rejected_cmds=bt.ecu_rejected_cmds)
+        return timing_stats(self.timings, self.tcu.Ts)
 
 
 class LocalEcu:

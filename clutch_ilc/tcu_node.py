@@ -41,7 +41,7 @@ from can_bridge import Codec
 from can_bridge.supervision import MessageSupervisor, SupervisionSettings
 from ilc_core.errors import ClutchIlcError
 
-from .learning import TrialDiscarded
+from .learning import TrialData, TrialDiscarded
 
 log = logging.getLogger(__name__)
 
@@ -105,28 +105,29 @@ def bridge(values: np.ndarray, bad: np.ndarray) -> None:
 
 
 @dataclass
-class BusTrial:
-    """One trial as the TCU saw it; arrays shape (N,) unless stated.
+@dataclass
+class TrialTiming:
+    """What the timing report needs of one bus trial (see `timing_stats`)."""
 
-    t [s]; current [mA] (commanded); torque_meas [N m] (`ECU_ClutchMeas`);
-    x_hat (N, 2) [m] (a-priori observer estimate at each tick); bench truth
-    torque_true [N m] and piston_pos [m] (NaN where the ECU sends none);
-    chamber_pressure, spool_pos: NaN (not on the bus); arrival_s [s] clock
-    time at which each measurement was handled (NaN if it never came);
-    missing: measurements that never came (real time: bridged by holding the
-    last one); ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of the
-    trial from its last `ECU_Status` (None if it sent none after the trial).
+    arrival_s: np.ndarray
+    missing: int = 0
+    ecu_deadline_misses: int | None = None
+
+
+@dataclass
+class BusTrial(TrialData):
+    """One trial as the TCU saw it: the `TrialData` the learning loop takes
+    (bench truth NaN where the ECU sends none; chamber_pressure and spool_pos
+    NaN: not on the bus), plus, arrays shape (N,):
+
+    current [mA] (commanded); arrival_s [s] clock time at which each
+    measurement was handled (NaN if it never came); missing: measurements that
+    never came; ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of
+    the trial from its last `ECU_Status` (None if it sent none).
     """
 
-    t: np.ndarray
-    current: np.ndarray
-    torque_meas: np.ndarray
-    x_hat: np.ndarray
-    torque_true: np.ndarray
-    piston_pos: np.ndarray
-    chamber_pressure: np.ndarray
-    spool_pos: np.ndarray
-    arrival_s: np.ndarray
+    current: np.ndarray = None
+    arrival_s: np.ndarray = None
     missing: int = 0
     bad_ticks: int = 0
     retries: int = 0
@@ -134,6 +135,10 @@ class BusTrial:
     ecu_rejected_cmds: int | None = None
     has_bench_truth: bool = True
     dropped_frames: dict = field(default_factory=dict)
+
+    @property
+    def timing(self) -> TrialTiming:
+        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses)
 
 
 class TcuNode:
@@ -207,12 +212,12 @@ class TcuNode:
             d = self.codec.decode(msg)
             if d.name == STATUS:
                 if not self._sup_status.check(d, self.clock.now()):
-                    self._count(self._sup_status.refusal(d))
+                    self._count(self._sup_status.last_refusal)
                     continue
                 self.ecu_status = d.signals
             elif d.name == MEAS:
                 if not self._sup_meas.check(d, self.clock.now()):
-                    self._count(self._sup_meas.refusal(d))
+                    self._count(self._sup_meas.last_refusal)
                     continue
             elif d.name == BENCH and d.status != "ok":
                 self._count(d.status)
@@ -444,7 +449,7 @@ class TcuNode:
             x = step(u[j], last_y)
 
 
-def timing_stats(trials: list[BusTrial], Ts: float) -> dict:
+def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
     """Tick-period jitter of the measurements' arrival, over trials: |period - Ts|
     per consecutive pair of ticks, median / p99 / max in ms; plus the ECU's
     deadline misses and the samples that never came."""

@@ -201,12 +201,12 @@ class EcuNode:
             self.counters.counter_jumps += 1
         if d.name == CTRL:
             if not self._sup_ctrl.check(d, now):
-                self.counters.dropped_frames[self._sup_ctrl.refusal(d)] += 1
+                self.counters.dropped_frames[self._sup_ctrl.last_refusal] += 1
                 return
             self._trial_ctrl(d.signals)
             return
         if not self._sup_cmd.check(d, now):
-            self.counters.dropped_frames[self._sup_cmd.refusal(d)] += 1
+            self.counters.dropped_frames[self._sup_cmd.last_refusal] += 1
             self._reject()
             if self.state == "running" and self._sup_cmd.state == "invalid":
                 self._safe_state("cmd_invalid")
