@@ -43,19 +43,21 @@ class CheckpointError(ClutchIlcError, ValueError):
 def save(path: Path, result: LearningResult, trial: int, u_next: np.ndarray, meta: dict, law=None) -> None:
     """Write the checkpoint after trial `trial` atomically to `path`."""
     state = law.state() if law is not None and callable(getattr(law, "state", None)) else None
+    snapshots = sorted(result.trials)
+    keys = sorted(result.trials[snapshots[0]]) if snapshots else []
     doc = {
         **meta, "format": FORMAT, "trial": int(trial),
         "noise": {"generator": "default_rng([seed, i])", "seed": meta.get("seed"), "next_trial": int(trial) + 1},
         "law_state": state,
         "result": {"method": result.method, "rmse_nm": result.rmse_nm, "max_error_nm": result.max_error_nm,
                    "diagnostics": result.diagnostics, "law": result.law, "metrics_from": result.metrics_from,
-                   "discarded": result.discarded, "snapshots": sorted(result.trials)},
+                   "discarded": result.discarded, "snapshots": snapshots, "snapshot_keys": keys},
     }
     arrays = {"meta": np.array(json.dumps(doc, default=json_default)), "u_next": np.asarray(u_next, float),
               "u_initial": np.asarray(result.u_initial, float), "t": np.asarray(result.t, float)}
-    for i, signals in result.trials.items():
-        for key, values in signals.items():
-            arrays[f"snap_{i}_{key}"] = np.asarray(values, float)
+    # one (snapshots, keys, N) array: an npz entry costs ~60 us, and this is written every trial
+    arrays["snapshots"] = np.array([[np.asarray(result.trials[i][k], float) for k in keys] for i in snapshots],
+                                   dtype=float).reshape(len(snapshots), len(keys), len(result.t))
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=".checkpoint-", suffix=".npz", dir=path.parent)
     try:
@@ -102,9 +104,8 @@ def load(path: Path, expect: dict, law=None) -> tuple[LearningResult, int, np.nd
                             max_error_nm=list(r["max_error_nm"]), diagnostics=list(r["diagnostics"]),
                             u_initial=arrays["u_initial"], law=r["law"], metrics_from=r["metrics_from"],
                             discarded=list(r["discarded"]))
-    for i in r["snapshots"]:
-        prefix = f"snap_{i}_"
-        result.trials[int(i)] = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+    for row, i in zip(arrays["snapshots"], r["snapshots"]):
+        result.trials[int(i)] = {k: row[j] for j, k in enumerate(r["snapshot_keys"])}
     if len(result.max_error_nm) != doc["trial"]:
         raise CheckpointError(f"{path}: inconsistent checkpoint ({len(result.max_error_nm)} trials of metrics "
                               f"for trial {doc['trial']})")
