@@ -211,6 +211,7 @@ def test_learn_against_an_ecu_process_on_vcan0(tmp_path):
     finally:
         _stop(ecu)
     local = run_cli(["learn", "--iterations", "5", "--out", "local", "--no-plots", "--quiet"], tmp_path)
+    assert local.returncode == 0, local.stderr
     a = json.loads((tmp_path / "vcan" / "summary.json").read_text())
     b = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert a["methods"]["proposed"]["max_error_nm"] == b["methods"]["proposed"]["max_error_nm"]
