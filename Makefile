@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-SOURCES := pyproject.toml setup.py $(wildcard */*.pyx */*.pxd)
+SOURCES := pyproject.toml setup.py $(shell find clutch_model ilc_core firmware_sim can_bridge clutch_ilc -name '*.pyx' -o -name '*.pxd' -o -name '*.[ch]' | grep -v '/build/')
 DEMO_OUT ?= runs/demo
 
 .PHONY: demo test bench install clean
@@ -28,4 +28,6 @@ bench: $(STAMP)
 	$(VENV)/bin/clutch-ilc bench
 
 clean:
-	rm -rf build *.egg-info */*.so */*.c $(VENV)
+	rm -rf build *.egg-info $(VENV)
+	find clutch_model ilc_core firmware_sim -name '*.so' -delete
+	find clutch_model ilc_core firmware_sim -name '*.pyx' | sed 's/\.pyx$$/.c/' | xargs rm -f

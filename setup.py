@@ -7,13 +7,13 @@ from Cython.Build import cythonize
 from setuptools import Extension, setup
 
 EXTENSIONS = [
-    "ilc_core._fixed",
-    "ilc_core._fixed_kernels",
-    "ilc_core._ilc",
-    "ilc_core._nominal",
-    "ilc_core._norm_optimal",
-    "ilc_core._observer",
-    "ilc_core._physics",
+    "ilc_core.fixed._fixed",
+    "ilc_core.fixed._fixed_kernels",
+    "ilc_core.laws._ilc",
+    "clutch_model._nominal",
+    "ilc_core.laws._norm_optimal",
+    "ilc_core.observer._observer",
+    "clutch_model._physics",
     "firmware_sim._plant",
 ]
 

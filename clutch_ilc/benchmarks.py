@@ -60,8 +60,8 @@ def plant_tick_ns() -> dict:
     400 ticks; oracle: one trial of 200 ticks (~1 s)."""
     from firmware_sim.plant import BenchmarkPlant
 
-    from .config import load_config
-    from .profiles import fill_profile
+    from clutch_ilc.config.loader import load_config
+    from clutch_ilc.learning.profiles import fill_profile
 
     cfg = load_config()
     n, Ts = cfg.trial.n_ticks, cfg.trial.Ts
@@ -77,13 +77,13 @@ def plant_tick_ns() -> dict:
 
 def _observer_setup():
     """Default config, reference, designed observer gains and one noisy trial."""
-    from ilc_core.model import ClutchModel
-    from ilc_core.observer import design_observer_gains
+    from clutch_model.model import ClutchModel
+    from ilc_core.observer.observer import design_observer_gains
     from ilc_core.reference import build_reference
 
-    from .config import load_config
-    from .factory import make_plant
-    from .profiles import fill_profile
+    from clutch_ilc.config.loader import load_config
+    from clutch_ilc.config.factory import make_plant
+    from clutch_ilc.learning.profiles import fill_profile
 
     cfg = load_config()
     n, Ts = cfg.trial.n_ticks, cfg.trial.Ts
@@ -100,7 +100,7 @@ def observer_step_ns() -> dict:
     the benchmark plant under the default fill: `Observer.run` time / N, median
     of 50 runs (f64, q = fixed point) resp. 3 runs (oracle); also the median Python-level
     `Observer.step` call (f64_step_call, includes the call overhead)."""
-    from ilc_core.observer import Observer
+    from ilc_core.observer.observer import Observer
 
     cfg, ref, gains, current, torque = _observer_setup()
     n = current.shape[0]
@@ -132,10 +132,10 @@ def ilc_update_us() -> dict:
     50 Hz Q-filter), including validation: median of 50 (f64, q) resp. 5 (oracle) calls;
     also the conventional law's f64 update and the norm-optimal rows
     (`_norm_optimal_update_us`)."""
-    from ilc_core.gain_design import design_learning_gains, jacobian_bounds
-    from ilc_core.ilc import ConventionalLaw, ProposedLaw
-    from ilc_core.model import ClutchModel
-    from ilc_core.observer import Observer
+    from ilc_core.laws.gain_design import design_learning_gains, jacobian_bounds
+    from ilc_core.laws.ilc import ConventionalLaw, ProposedLaw
+    from clutch_model.model import ClutchModel
+    from ilc_core.observer.observer import Observer
     from ilc_core.trajectory import desired_trajectory
 
     cfg, ref, gains, current, torque = _observer_setup()
@@ -167,7 +167,7 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
     N = 400 trial, validation included): norm_optimal = compiled (linearisation
     along x_hat, O(N) Riccati sweeps), median of 50 calls; norm_optimal_oracle =
     G formed explicitly and solved densely, median of 3 calls."""
-    from .methods import build_method
+    from clutch_ilc.learning.methods import build_method
 
     clock = time.perf_counter_ns
     result = {}
@@ -194,7 +194,7 @@ def campaign_runs_per_s() -> dict:
     the second core was busy with other work (a shared machine), not that
     Dask costs.  The slowest entry (~30 s): two clusters are started, and
     the runs take whole seconds."""
-    from .campaign import measure_throughput
+    from clutch_ilc.campaign.runner import measure_throughput
 
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)
 
@@ -206,10 +206,10 @@ def _lockstep_rate(bus_cls, trials: int = 5) -> float:
     from can_bridge.clock import MonotonicClock
     from firmware_sim.ecu_node import EcuNode
 
-    from .config import load_config
-    from .factory import make_plant
-    from .methods import initial_input, shared_setup
-    from .tcu_node import TcuNode
+    from clutch_ilc.config.loader import load_config
+    from clutch_ilc.config.factory import make_plant
+    from clutch_ilc.learning.methods import initial_input, shared_setup
+    from clutch_ilc.tcu.node import TcuNode
 
     cfg = load_config(None)
     ref, observer = shared_setup(cfg)

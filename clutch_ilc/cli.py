@@ -2,7 +2,7 @@
 
 Each subcommand is one module in `clutch_ilc.commands` with
 `add_subparser(subparsers)`; it sets `func(args) -> int` on its parser.
-Errors of clutch-ilc (`ClutchIlcError`) are printed as one line on stderr with
+Errors of every package (`clutch_ilc.errors.ERROR_ROOTS`) are printed as one line on stderr with
 exit status 1, unless `--debug` asks for the traceback.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from ilc_core.errors import ClutchIlcError
+from clutch_ilc.errors import ERROR_ROOTS
 
 #: Subcommand modules, in the order `--help` lists them.
 COMMANDS = ["simulate", "learn", "ecu", "campaign", "gains", "bench"]
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)
-    except ClutchIlcError as exc:
+    except ERROR_ROOTS as exc:
         if args.debug:
             raise
         print(f"clutch-ilc {args.command}: error: {exc}", file=sys.stderr)

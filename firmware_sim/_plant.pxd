@@ -5,7 +5,7 @@
 # Python object; `plant_tick` advances the state by exactly one control tick
 # (`substeps` classical RK4 sub-steps, the current held), then applies the end
 # stops.  Units: SI, current in mA.
-from ilc_core._physics cimport ClutchModel
+from clutch_model._physics cimport ClutchModel
 
 # Index of each component in the state vector X (double[N_STATE]).
 cdef enum:

@@ -2,7 +2,7 @@
 """Compiled benchmark plant (SPEC §3): the 5-state clutch the simulated ECU integrates.
 
 State X = (x_p, x_s, v_s, P_fb, tau_sens).  The piston is massless: its
-velocity and the chamber pressure come from `ilc_core._physics.piston_flow`
+velocity and the chamber pressure come from `clutch_model._physics.piston_flow`
 evaluated with the plant's parameters (k_rs, c_p and the 1.3 x squeeze film
 are part of that parameter set), so plant and controller share one algebra.
 The spool has a mass, a flow (jet) force and sees the chamber pressure through
@@ -13,7 +13,7 @@ a lagging feedback orifice; the torque sensor is a first-order lag.
 buffers and draws the measurement noise.
 """
 from libc.math cimport sqrt, fabs
-from ilc_core._physics cimport ClutchModel, Flow, model_from_params, piston_flow, torque
+from clutch_model._physics cimport ClutchModel, Flow, model_from_params, piston_flow, torque
 
 import numpy as np
 

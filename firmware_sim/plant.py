@@ -26,12 +26,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ilc_core.errors import ConfigError, ShapeError
-from ilc_core.params import ClutchParams
+from firmware_sim.errors import PlantConfigError, PlantInputError
+from clutch_model.params import ClutchParams
 
-from . import _plant
-from .reference_plant import ReferencePlant
-from .settings import PlantSettings, plant_params
+from firmware_sim import _plant
+from firmware_sim.reference_plant import ReferencePlant
+from firmware_sim.settings import PlantSettings, plant_params
 
 KERNELS = ("compiled", "oracle")
 
@@ -92,12 +92,12 @@ def truncated_gaussian(rng: np.random.Generator, sigma: float, truncate_sigmas: 
 def _as_current(current, name: str = "current") -> np.ndarray:
     arr = np.asarray(current)
     if arr.dtype.kind not in "fiu":
-        raise ShapeError(f"{name} must be real numbers [mA], got dtype {arr.dtype}")
+        raise PlantInputError(f"{name} must be real numbers [mA], got dtype {arr.dtype}")
     if arr.ndim != 1 or arr.shape[0] == 0:
-        raise ShapeError(f"{name} must have shape (N,) with N >= 1, got {arr.shape}")
+        raise PlantInputError(f"{name} must have shape (N,) with N >= 1, got {arr.shape}")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
-        raise ShapeError(f"{name} must be finite, got a non-finite value at tick "
+        raise PlantInputError(f"{name} must be finite, got a non-finite value at tick "
                          f"{int(np.flatnonzero(~np.isfinite(arr))[0])}")
     return arr
 
@@ -133,21 +133,21 @@ class BenchmarkPlant:
                  sigma_w: float, truncate_sigmas: float, seed: int,
                  kernel: str = "compiled", n_ticks: int = 400):
         if kernel not in KERNELS:
-            raise ConfigError(f"kernel = {kernel!r}: must be one of {', '.join(KERNELS)}")
+            raise PlantConfigError(f"kernel = {kernel!r}: must be one of {', '.join(KERNELS)}")
         for name, value, ok, rule in (
             ("Ts", Ts, lambda v: v > 0, "must be > 0"),
             ("sigma_w", sigma_w, lambda v: v >= 0, "must be >= 0"),
             ("truncate_sigmas", truncate_sigmas, lambda v: v > 0, "must be > 0"),
         ):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConfigError(f"{name} = {value!r}: must be a finite number")
+                raise PlantConfigError(f"{name} = {value!r}: must be a finite number")
             if not ok(value):
-                raise ConfigError(f"{name} = {value!r}: {rule}")
+                raise PlantConfigError(f"{name} = {value!r}: {rule}")
         if isinstance(settings.substeps, bool) or not isinstance(settings.substeps, int) \
                 or settings.substeps < 1:
-            raise ConfigError(f"[plant] substeps = {settings.substeps!r}: must be an integer >= 1")
+            raise PlantConfigError(f"[plant] substeps = {settings.substeps!r}: must be an integer >= 1")
         if isinstance(n_ticks, bool) or not isinstance(n_ticks, int) or n_ticks < 1:
-            raise ConfigError(f"n_ticks = {n_ticks!r}: must be an integer >= 1")
+            raise PlantConfigError(f"n_ticks = {n_ticks!r}: must be an integer >= 1")
         self.nominal_params = params
         self.params = plant_params(params, settings)
         self.settings = settings
@@ -173,10 +173,10 @@ class BenchmarkPlant:
         `self.n_ticks`) drawn in one call from `default_rng([seed, trial])`."""
         n = self.n_ticks if n_ticks is None else n_ticks
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ShapeError(f"n_ticks = {n!r}: must be an integer >= 1")
+            raise PlantInputError(f"n_ticks = {n!r}: must be an integer >= 1")
         i = self.trial + 1 if trial is None else trial
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 1:
-            raise ShapeError(f"trial = {i!r}: must be an integer >= 1")
+            raise PlantInputError(f"trial = {i!r}: must be an integer >= 1")
         self._engine.reset_state()
         self._tick = 0
         self.trial = int(i)
@@ -200,7 +200,7 @@ class BenchmarkPlant:
     def state(self, value) -> None:
         value = np.asarray(value, dtype=np.float64)
         if value.shape != (5,) or not np.all(np.isfinite(value)):
-            raise ShapeError(f"plant state must be 5 finite values, got shape {value.shape}")
+            raise PlantInputError(f"plant state must be 5 finite values, got shape {value.shape}")
         self._engine.state = value
 
     @property
@@ -216,7 +216,7 @@ class BenchmarkPlant:
         """
         u = float(current_ma)
         if not math.isfinite(u):
-            raise ShapeError(f"current_ma = {current_ma!r}: must be finite")
+            raise PlantInputError(f"current_ma = {current_ma!r}: must be finite")
         k = self._tick
         if k >= self._noise.shape[0]:
             self._noise = np.concatenate([self._noise, self._draw_noise(self.n_ticks)])

@@ -2,7 +2,7 @@
 
 Same state, same right-hand side, same RK4 and end-stop order as the compiled
 kernel, written for reading rather than speed (about a thousand times slower).
-The clutch algebra (piston flow, torque) comes from `ilc_core.model.ClutchModel`
+The clutch algebra (piston flow, torque) comes from `clutch_model.model.ClutchModel`
 with the plant's parameters.
 
 State X = (x_p [m], x_s [m], v_s [m/s], P_fb [Pa], tau_sens [N m]).
@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from ilc_core.model import ClutchModel
-from ilc_core.params import ClutchParams
+from clutch_model.model import ClutchModel
+from clutch_model.params import ClutchParams
 
-from .settings import PlantSettings
+from firmware_sim.settings import PlantSettings
 
 N_STATE = 5
 

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ilc_core.errors import ConfigError
-from ilc_core.params import ClutchParams
+from firmware_sim.errors import PlantConfigError
+from clutch_model.params import ClutchParams
 
 
 @dataclass(frozen=True)
@@ -76,10 +76,10 @@ def plant_variant(base: PlantSettings, *, spread: float, campaign_seed: int, var
     I_0_nominal : the nominal solenoid current offset [mA].
     """
     if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not 0.0 <= spread < 1.0:
-        raise ConfigError(f"spread = {spread!r}: must lie in [0, 1) (factors stay positive)")
+        raise PlantConfigError(f"spread = {spread!r}: must lie in [0, 1) (factors stay positive)")
     for name, value in (("campaign seed", campaign_seed), ("variant", variant)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-            raise ConfigError(f"{name} = {value!r}: must be an integer >= 0")
+            raise PlantConfigError(f"{name} = {value!r}: must be an integer >= 0")
     r = np.random.default_rng([1, int(campaign_seed), int(variant)]).uniform(-1.0, 1.0, size=7)
     values = {name: getattr(base, name) * (1.0 + spread * float(r[m]))
               for m, name in enumerate(VARIANT_FACTORS)}

@@ -1,11 +1,13 @@
 """ilc_core: the controller side of clutch-ilc, as a TCU would run it.
 
-Pure numerics: the nominal wet-clutch model (SPEC §2), the reference
-trajectory (§4), the state observer (§5) and the learning laws (§6), each as
-a compiled kernel with a NumPy reference implementation.  It never imports
-the bus (`can`, `cantools`), a clock or threads.
+Sub-packages: `observer` (the state observer, SPEC §5), `laws` (the learning
+laws of §6 with their gain design and schedules), `fixed` (the fixed-point
+kernels and their tables: the target's arithmetic) and `csrc` (portable C
+sources that the target compiles).  At this level: the reference trajectory
+(§4) and the desired state along it.  Pure numerics on top of `clutch_model`:
+it never imports the bus (`can`, `cantools`), a clock, threads or the
+simulated ECU.
 """
-from .errors import ClutchIlcError, ConfigError, DivergenceError, ShapeError
-from .params import NOMINAL, ClutchParams
+from ilc_core.errors import ConfigError, DivergenceError, IlcCoreError, NonFiniteError, ShapeError
 
-__all__ = ["ClutchIlcError", "ConfigError", "DivergenceError", "ShapeError", "NOMINAL", "ClutchParams"]
+__all__ = ["ConfigError", "DivergenceError", "IlcCoreError", "NonFiniteError", "ShapeError"]

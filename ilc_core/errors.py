@@ -1,26 +1,26 @@
-"""Exceptions of clutch-ilc.
+"""Errors of `ilc_core`, the controller's core.
 
-One root, `ClutchIlcError`; each subclass also derives from the builtin it
+One root, `IlcCoreError`; each subclass also derives from the builtin it
 refines, so callers can catch either.  The CLI turns any of them into one line
 on stderr and a non-zero exit.
 """
 
 
-class ClutchIlcError(Exception):
-    """Root of every error raised on purpose by clutch-ilc."""
+class IlcCoreError(Exception):
+    """Root of every error `ilc_core` raises on purpose."""
 
 
-class ConfigError(ClutchIlcError, ValueError):
-    """A configuration value is unknown, of the wrong type or physically impossible."""
+class ConfigError(IlcCoreError, ValueError):
+    """A setting of the observer, the reference or a law is unknown, of the wrong type or impossible."""
 
 
-class ShapeError(ClutchIlcError, ValueError):
+class ShapeError(IlcCoreError, ValueError):
     """An array argument has the wrong shape or dtype."""
 
 
-class DivergenceError(ClutchIlcError, ArithmeticError):
+class NonFiniteError(IlcCoreError, ValueError):
+    """An array argument (a stored trial) holds NaN or infinity."""
+
+
+class DivergenceError(IlcCoreError, ArithmeticError):
     """A numerical procedure left its valid range (e.g. a non-finite state)."""
-
-
-class OutputError(ClutchIlcError, OSError):
-    """A result file or folder cannot be written."""

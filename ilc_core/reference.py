@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
-from .model import ClutchModel
+from ilc_core.errors import ConfigError
+from clutch_model.model import ClutchModel
 
 
 @dataclass(frozen=True)

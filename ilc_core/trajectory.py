@@ -16,12 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from .errors import ConfigError
-from .model import ClutchModel
-from .reference import Reference
+from ilc_core.errors import ConfigError
+from clutch_model.model import ClutchModel
+from clutch_model.params import SPOOL_TRAVEL
+from ilc_core.reference import Reference
 
-#: spool travel limit of the valve [m] (SPEC §3 end stops; the observer clamps to it)
-SPOOL_TRAVEL = 0.5e-3
 
 
 @dataclass(frozen=True)

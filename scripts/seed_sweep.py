@@ -25,10 +25,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from clutch_ilc.config import load_config  # noqa: E402
-from clutch_ilc.factory import make_plant  # noqa: E402
-from clutch_ilc.learning import run_learning  # noqa: E402
-from clutch_ilc.methods import METHODS, build_method, shared_setup  # noqa: E402
+from clutch_ilc.config.loader import load_config  # noqa: E402
+from clutch_ilc.config.factory import make_plant  # noqa: E402
+from clutch_ilc.learning.loop import run_learning  # noqa: E402
+from clutch_ilc.learning.methods import METHODS, build_method, shared_setup  # noqa: E402
 
 
 def _seeds(text: str) -> list[int]:

@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ilc_core.errors import ConfigError, OutputError
+from clutch_ilc.errors import ConfigError, OutputError
 
-from ..tcu_node import BusError
+from clutch_ilc.tcu.node import BusError
 
 DEFAULT_CHANNEL = "clutch-ilc"
 VCAN_RECIPE = "sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"

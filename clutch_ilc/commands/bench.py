@@ -29,7 +29,7 @@ def _table(results: dict[str, dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import benchmarks
+    from clutch_ilc import benchmarks
 
     results = benchmarks.run_all()
     print(json.dumps(results, indent=2) if args.json else _table(results))

@@ -6,10 +6,10 @@ import sys
 import time
 from pathlib import Path
 
-from ilc_core.errors import ConfigError
+from clutch_ilc.errors import ConfigError
 
-from ..config import load_config
-from ..methods import METHODS
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.learning.methods import METHODS
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -140,7 +140,7 @@ class ProgressDisplay:
 
 
 def run(args) -> int:
-    from ..campaign import CampaignSpec, format_summary, run_campaign
+    from clutch_ilc.campaign.runner import CampaignSpec, format_summary, run_campaign
 
     cfg = load_config(args.config)
     iterations = cfg.learning.iterations if args.iterations is None else args.iterations
@@ -188,7 +188,7 @@ def rerun_argv(config_file, seed, method, kernel: str = "f64") -> list[str]:
 def _learn_has_no_bus() -> bool:
     import argparse
 
-    from . import learn
+    from clutch_ilc.commands import learn
 
     parser = argparse.ArgumentParser()
     learn.add_subparser(parser.add_subparsers())

@@ -6,11 +6,11 @@ import sys
 import threading
 from pathlib import Path
 
-from ilc_core.errors import ConfigError
+from clutch_ilc.errors import ConfigError
 
-from ..config import load_config
-from ..factory import make_plant
-from . import _bus
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.commands import _bus
 
 
 def add_subparser(sub) -> None:

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 
-from ilc_core.gain_design import check_gains, convergence_factor, design_learning_gains, jacobian_bounds
-from ilc_core.model import ClutchModel
+from ilc_core.laws.gain_design import check_gains, convergence_factor, design_learning_gains, jacobian_bounds
+from clutch_model.model import ClutchModel
 from ilc_core.reference import build_reference
 from ilc_core.trajectory import desired_trajectory
 
-from ..config import load_config
+from clutch_ilc.config.loader import load_config
 
 
 def add_subparser(sub) -> None:
@@ -43,7 +43,7 @@ def compute(cfg) -> dict:
     rho = convergence_factor(bounds, gains)
     configured = {"variant": cfg.proposed.variant}
     if cfg.proposed.variant == "scheduled":
-        from ..methods import scheduled_gains
+        from clutch_ilc.learning.methods import scheduled_gains
         used = scheduled_gains(cfg.proposed, ref)
         configured.update(rho=convergence_factor(bounds, used).summary(), violations=check_gains(bounds, used))
     else:

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_core.errors import ConfigError, OutputError
+from clutch_ilc.errors import ConfigError, OutputError
 
-from ..config import load_config
-from ..factory import make_plant
-from .. import checkpoint
-from ..learning import DirectTrials, RunStopped, run_learning_on
-from ..methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
-from ..report import plot_all, write_method_files, write_summary
-from . import _bus
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.learning import checkpoint
+from clutch_ilc.learning.loop import DirectTrials, RunStopped, run_learning_on
+from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
+from clutch_ilc.learning.report import plot_all, write_method_files, write_summary
+from clutch_ilc.commands import _bus
 
 #: how long learn/compare wait for the first ECU_Status of an ECU on the bus
 ECU_WAIT_S = 5.0
@@ -171,8 +171,8 @@ class _Trials:
             return self
         from can_bridge.clock import MonotonicClock
 
-        from ..bus_session import LocalEcu
-        from ..tcu_node import BusTimeout, TcuNode
+        from clutch_ilc.tcu.session import LocalEcu
+        from clutch_ilc.tcu.node import BusTimeout, TcuNode
         from firmware_sim.ecu_node import EcuNode
 
         cfg = self.bus_cfg
@@ -208,7 +208,7 @@ class _Trials:
         if self.args.no_bus:
             # a fresh plant per method: the same seed, the same noise sequence
             return DirectTrials(make_plant(self.cfg), self.observer)
-        from ..bus_session import BusTrials
+        from clutch_ilc.tcu.session import BusTrials
 
         return BusTrials(self._tcu)
 

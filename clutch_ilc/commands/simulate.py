@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_core.errors import OutputError
-from ilc_core.model import ClutchModel
+from clutch_ilc.errors import OutputError
+from clutch_model.model import ClutchModel
 from ilc_core.reference import build_reference
 
-from ..config import load_config
-from ..factory import make_plant
-from ..profiles import check_current, configured_fill_profile, read_profile_csv
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.learning.profiles import check_current, configured_fill_profile, read_profile_csv
 
 CSV_HEADER = ("t_s,current_ma,torque_meas_nm,torque_true_nm,torque_ref_nm,"
               "piston_pos_m,piston_ref_m,chamber_pressure_pa,spool_pos_m")

@@ -1,0 +1,89 @@
+"""Settings of the learning run and of the methods (config sections
+[learning], [proposed], [conventional], [plead], [norm_optimal]).  Plain dataclasses: the
+config module validates them, `clutch_ilc.learning.methods` turns them into laws."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class LearningSettings:
+    iterations: int = 300          # trials per method
+    fast_fill_ma: float = 400.0    # initial input u_0 = clutch_ilc.learning.profiles.configured_fill_profile
+    fast_fill_s: float = 0.020
+    hold_ma: float = 185.0
+    ramp_rate_ma_s: float = 1400.0
+
+
+@dataclass(frozen=True)
+class ProposedSettings:
+    """Paper eq. 6.
+
+    variant = "literal": the §3.1 gains of the designer (G0y, G1y, G2x at their
+    bounds), the errors Q-filtered at error_cutoff_hz, nothing else.
+    variant = "scheduled" (default, docs/results.md): torque terms on the
+    whole trial, G0y = G0y_after after contact and G0y_after x
+    before_contact_scale before (blended over contact_blend_s), G1y = G0y x
+    lead_s (the derivative term acts as a phase lead of lead_s), G2y and the
+    state terms G0x, G1x, G2x as given (constant over the trial), and a zero-phase Q-filter on the update at
+    update_cutoff_hz (0: none).
+    """
+
+    variant: str = "scheduled"
+    G0y_after: float = 0.02          # [mA/(N m)]
+    lead_s: float = 0.08             # G1y / G0y [s]
+    before_contact_scale: float = 0.6
+    contact_blend_s: float = 0.005
+    G2y: float = 0.0                 # [mA/(N m/s^2)], the second derivative of the torque error
+    G0x: float = 0.0                 # [mA/m]
+    G1x: float = 0.0                 # [mA/(m/s)]
+    G2x: float = 0.0                 # [mA/(m/s^2)]
+    error_cutoff_hz: float = 50.0    # Q-filter on the errors before differentiation
+    update_cutoff_hz: float = 100.0  # zero-phase Q-filter on the update (0: off)
+
+
+@dataclass(frozen=True)
+class ConventionalSettings:
+    """Ahn et al. (paper §4.2.3): s2 = 1 / L_g L_f h(x_hat), |s2| <= s2_cap."""
+
+    s0: float = 0.0
+    s1: float = 0.0
+    s2_cap: float = 1e-4             # [mA/(N m/s^2)]
+    error_cutoff_hz: float = 50.0
+    update_cutoff_hz: float = 0.0    # 0: the literal law (no Q on the update)
+
+
+@dataclass(frozen=True)
+class PleadSettings:
+    """Bristow et al. P-type with lead: u+ = Q[u + L e(t + d)]."""
+
+    L: float = 0.1                   # [mA/(N m)]
+    lead_ticks: int = 20
+    cutoff_hz: float = 10.0          # Q on the update and on the error
+
+
+@dataclass(frozen=True)
+class NormOptimalSettings:
+    """Norm-optimal ILC along the observer estimate (SPEC §6; docs/algorithms.md §3.5).
+
+    du = argmin ||e - G du||^2 + w_u ||du||^2 + w_d ||D du||^2, e the torque error
+    Q-filtered at error_cutoff_hz, G the nominal model linearised along the
+    observer estimate; u+ = clip(u + beta_i(t) du).  The step is scheduled over
+    trials and by phase: before t_c + beta_split_s ("fill", the contact included)
+    beta_i = beta0 for the first beta_fill_hold trials, then
+    max(beta_min, beta0 (beta_fill_hold / i)^beta_fill_decay); after it ("ramp")
+    the same with beta_ramp_hold, beta_ramp_decay; blended over beta_blend_s.
+    Equal fill and ramp values give one schedule for the whole trial.
+    """
+
+    w_u: float = 1.0                 # [(N m/mA)^2], weight on ||du||^2
+    w_d: float = 0.0                 # [(N m/mA)^2], weight on ||D du||^2 (first difference)
+    error_cutoff_hz: float = 50.0    # zero-phase Q-filter on the torque error
+    beta0: float = 1.0               # step of the first updates
+    beta_min: float = 0.0            # floor of the step
+    beta_fill_hold: int = 60         # trials at beta0 before the split
+    beta_fill_decay: float = 2.0     # exponent of the fall after them (0: constant)
+    beta_ramp_hold: int = 5          # trials at beta0 after the split
+    beta_ramp_decay: float = 0.8
+    beta_split_s: float = 0.020      # the split, after the contact time t_c [s]
+    beta_blend_s: float = 0.005      # width of the blend [s]

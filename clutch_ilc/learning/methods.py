@@ -1,0 +1,170 @@
+"""The learning methods of the comparison, built from a `Config`.
+
+    proposed      paper eq. 6 (observer-based, lower-order derivatives)
+    norm-optimal  SPEC §6: norm-optimal ILC on the nominal model linearised
+                  along the observer estimate (Amann, Owens and Rogers 1996)
+    conventional  paper §4.2.3, Ahn et al. model-inverse gain on y''
+    plead         Bristow et al. P-type with phase lead and Q-filter
+
+plus `proposed-literal`, the proposed law with the paper's §3.1 gains and
+nothing else, kept runnable to show that it diverges on this benchmark.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+
+from ilc_core.laws import gain_design, ilc, norm_optimal
+from clutch_ilc.errors import ConfigError
+from clutch_model.model import ClutchModel
+from ilc_core.observer.observer import make_observer
+from ilc_core.reference import Reference, build_reference
+from ilc_core.trajectory import desired_trajectory
+
+from clutch_ilc.config.loader import Config
+from clutch_ilc.learning.profiles import configured_fill_profile
+
+METHODS = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
+#: Q-format of the solenoid current in the fixed-point kernels (docs/fixed_point.md §2)
+U_Q = 16
+#: the methods `compare` runs by default
+DEFAULT_COMPARE = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
+
+
+class ConfiguredLaw:
+    """A law as configured for a run: optionally a zero-phase low-pass on the
+    whole update, u_{i+1} = clip(Q[law(u_i)]) (Bristow et al. 2006, the
+    standard robustification of ILC), and the settings it was built from, so
+    `summary.json` records them ("gains").
+
+    With kernel="q" the update filter is the fixed-point zero-phase biquad
+    of `ilc_core.fixed.fixedpoint` on the current in Q16 mA (docs/fixed_point.md)."""
+
+    def __init__(self, law, name: str, settings: dict, Ts: float, update_cutoff_hz: float = 0.0,
+                 kernel: str = "f64"):
+        self.law, self.name, self.settings, self.Ts = law, name, dict(settings), float(Ts)
+        self.kernel = kernel
+        self.update_cutoff_hz = float(update_cutoff_hz)
+        if self.update_cutoff_hz > 0:
+            ilc.butter2(self.update_cutoff_hz, self.Ts)  # validates the cutoff
+
+    def update(self, trial) -> np.ndarray:
+        u = self.law.update(trial)
+        if self.update_cutoff_hz > 0:
+            if self.kernel == "q":
+                from ilc_core.fixed import fixedpoint
+                u = fixedpoint.qfilter(u, self.update_cutoff_hz, self.Ts, q=U_Q)
+            else:
+                u = ilc.qfilter(u, self.update_cutoff_hz, self.Ts)
+            u = np.clip(u, ilc.U_MIN, ilc.U_MAX)
+        return u
+
+    def describe(self) -> dict:
+        return {"name": self.name, "gains": self.settings, "kernel_law": self.law.describe()}
+
+
+@dataclass
+class MethodSetup:
+    name: str
+    law: object
+    observer: object
+    reference: Reference
+    u0: np.ndarray
+    diagnose: Callable | None = None
+
+
+def reference_of(cfg: Config) -> Reference:
+    return build_reference(ClutchModel(cfg.nominal_params), cfg.trial.n_ticks, cfg.trial.Ts, cfg.reference)
+
+
+def initial_input(cfg: Config, reference: Reference) -> np.ndarray:
+    """u_0 (N,) [mA]: the configured fill profile."""
+    return configured_fill_profile(cfg, reference.t)
+
+
+def literal_gains(cfg: Config, reference: Reference) -> ilc.ProposedGains:
+    """The paper's §3.1 gains along the desired trajectory of the reference."""
+    model = ClutchModel(cfg.nominal_params)
+    bounds = gain_design.jacobian_bounds(model, desired_trajectory(model, reference).x, cfg.trial.Ts, cfg.trial.T)
+    return gain_design.design_learning_gains(bounds)
+
+
+def scheduled_gains(s, reference: Reference) -> ilc.ProposedGains:
+    """Per-tick gains of the 'scheduled' variant (see ProposedSettings)."""
+    t_c = reference.t[reference.contact_index]
+    after = 1.0 / (1.0 + np.exp(-(reference.t - t_c) / s.contact_blend_s))
+    w = s.before_contact_scale + (1.0 - s.before_contact_scale) * after
+    G0y = s.G0y_after * w
+    return ilc.ProposedGains(G0y=G0y, G1y=G0y * s.lead_s, G2y=s.G2y, G0x=s.G0x, G1x=s.G1x, G2x=s.G2x)
+
+
+def _rho_diagnostic(cfg: Config, gains: ilc.ProposedGains):
+    model = ClutchModel(cfg.nominal_params)
+    Ts, T = cfg.trial.Ts, cfg.trial.T
+
+    def diagnose(trial) -> dict:
+        rep = gain_design.convergence_factor(gain_design.jacobian_bounds(model, trial.x_hat, Ts, T), gains)
+        return {"rho_max": rep.max, "rho_mean": rep.mean}
+
+    return diagnose
+
+
+def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object]:
+    """The reference and the observer, the same for every method of a run
+    (the observer's gain design is the costly part; `Observer.run` starts
+    each trial from its initial estimate, so one observer serves all)."""
+    if not cfg.noise.sigma_w > 0:
+        raise ConfigError(f"[noise] sigma_w = {cfg.noise.sigma_w!r}: learning needs sigma_w > 0, the "
+                          f"observer's Kalman design uses R = sigma_w^2 (for a nearly noise-free plant "
+                          f"use a small value, e.g. 0.01)")
+    ref = reference_of(cfg)
+    return ref, make_observer(cfg.nominal_params, ref, cfg.trial.Ts, cfg.noise.sigma_w, cfg.observer,
+                              kernel=kernel)
+
+
+def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
+    """Law, observer, reference and initial input of one method; `shared` is
+    the (reference, observer) pair of `shared_setup` when several methods run."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
+    P, Ts = cfg.nominal_params, cfg.trial.Ts
+    ref, observer = shared if shared is not None else shared_setup(cfg, kernel=kernel)
+    u0 = initial_input(cfg, ref)
+    diagnose = None
+    if name in ("proposed", "proposed-literal"):
+        s = cfg.proposed
+        variant = "literal" if name == "proposed-literal" else s.variant
+        if variant == "literal":
+            gains = literal_gains(cfg, ref)
+            settings = {"variant": "literal", **gains.describe(), "error_cutoff_hz": s.error_cutoff_hz}
+            update_cutoff = 0.0
+        else:
+            gains = scheduled_gains(s, ref)
+            settings = asdict(s)
+            update_cutoff = s.update_cutoff_hz
+        inner = ilc.ProposedLaw(P, ref, Ts, gains, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        law = ConfiguredLaw(inner, name, settings, Ts, update_cutoff, kernel)
+        diagnose = _rho_diagnostic(cfg, gains)
+    elif name == "conventional":
+        s = cfg.conventional
+        inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
+                                    ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
+    elif name == "norm-optimal":
+        # kernel "q" runs the float64 update: it has no fixed-point version (the observer does)
+        s = cfg.norm_optimal
+        schedule = norm_optimal.PhasedSchedule(
+            fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
+            ramp=norm_optimal.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
+            t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
+        inner = norm_optimal.NormOptimalLaw(P, ref, Ts, w_u=s.w_u, w_d=s.w_d, schedule=schedule,
+                                            qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
+                                            substeps=cfg.observer.substeps, kernel=kernel)
+        law = ConfiguredLaw(inner, name, asdict(s), Ts)
+    else:
+        s = cfg.plead
+        inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
+        law = ConfiguredLaw(inner, name, asdict(s), Ts)
+    return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)

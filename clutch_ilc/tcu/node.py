@@ -1,0 +1,472 @@
+"""The TCU on the bus (SPEC §8.3): plays one trial's current profile to the
+clutch ECU, steps the observer on every `ECU_ClutchMeas`, and hands the stored
+trial to the learning loop.
+
+The node takes an injected `can.BusABC`, a clock (`now()`, `sleep_until()`) and
+the observer; it never opens a bus.  In lockstep it sends the command of tick
+k+1 only after it has the measurement of tick k and, where the ECU sends it,
+its bench truth, and gives up after `answer_timeout_s` without an expected
+answer.  In real time it sends the command of tick k+1 as soon as the
+measurement of tick k is in, and records when each measurement arrived, so a
+run reports its tick-period jitter.
+
+Supervision (can_bridge.supervision): a measurement, bench-truth or status
+frame that fails its checks is never used.  A trial is given up, the ECU told
+`abort`, and `TrialAborted` raised (a `TrialDiscarded`: the learning loop repeats the trial) when:
+the ECU reports `safe_state`/`fault` or leaves the trial; in real time
+`ECU_ClutchMeas` turns invalid (3 refused in a row) or times out
+(`MEAS_TIMEOUT_TICKS` ticks without a valid one); in lockstep no answer comes
+for `answer_timeout_s` (2 s) in spite of the retries; or the trial has more bad
+ticks than the budget (`SampleBudget`).  In lockstep a command whose answer
+does not come within `retry_s` is sent again (our ECU repeats its answer;
+another ECU may not, so after `max_retries` the tick counts as missing).
+
+`pump`, when given, is called before every wait on the bus: the in-process
+ECU's `service()` in a single-threaded lockstep run (deterministic, and twice
+as fast as two threads handing frames over).
+
+The observer runs one tick per measurement (`Observer.step`, the kernel a TCU
+runs); row k of the stored estimate is the a-priori estimate at t_k, the same
+convention as `Observer.run`.  The bench truth (`ECU_BenchTruth`) is stored
+for the metrics only; nothing of it reaches the observer or the law.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from can_bridge import Codec
+from can_bridge.supervision import MessageSupervisor, SupervisionSettings
+from clutch_ilc.errors import ClutchIlcError
+
+from clutch_ilc.learning.loop import TrialData, TrialDiscarded
+
+log = logging.getLogger(__name__)
+
+CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
+                                  "TCU_TrialCtrl", "ECU_Status")
+#: how long a lockstep TCU waits for an expected answer before giving up (SPEC §8.3)
+ANSWER_TIMEOUT_S = 2.0
+#: lockstep: resend a command whose answer did not come within this [s], at most MAX_RETRIES times
+RETRY_S = 0.02
+MAX_RETRIES = 3
+#: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
+MEAS_TIMEOUT_TICKS = 5
+
+
+class BusError(ClutchIlcError):
+    """The bus or the node on the other end did not do what SPEC §8 says."""
+
+
+class TrialAborted(BusError, TrialDiscarded):
+    """A trial given up on the bus (the ECU was told abort); `reason` is a short key."""
+
+
+class BusTimeout(TrialAborted, TimeoutError):
+    """No expected answer in time."""
+
+    def __init__(self, message: str, reason: str = "timeout"):
+        super().__init__(message, reason)
+
+
+@dataclass(frozen=True)
+class SampleBudget:
+    """How many bad ticks a trial may have and still be learned from.
+
+    A tick is bad when its measurement (or, where expected, its bench truth)
+    never came or failed its checks; each ECU deadline miss (a tick run on the
+    held current, real time) counts as one more.  A trial is kept when it has
+    at most `max_share` x N bad ticks (5 %: 20 of 400) and no two adjacent
+    ticks with a missing measurement, nor two with missing bench truth; its
+    missing samples are bridged by the mean of the two neighbours (the
+    neighbour at the ends).  Why so many: the laws low-pass the error (Q-filter,
+    50 Hz at 1 kHz) before they use it, so an isolated bridged sample moves
+    the update by a fraction of its own error, and a deadline miss replaces
+    u_k by u_(k-1) of a smooth profile.  At 1 % frame loss in both directions
+    a real-time trial has ~12 bad ticks on average, so ~1 % of trials are
+    discarded.
+    """
+
+    max_share: float = 0.05
+
+    def limit(self, n_ticks: int) -> int:
+        return int(self.max_share * n_ticks)
+
+
+def bridge(values: np.ndarray, bad: np.ndarray) -> None:
+    """Fill `values[bad]` in place: mean of the neighbours, the neighbour at the ends."""
+    n = values.shape[0]
+    for k in np.flatnonzero(bad):
+        left = values[k - 1] if k > 0 else values[k + 1]
+        right = values[k + 1] if k + 1 < n else values[k - 1]
+        values[k] = 0.5 * (left + right)
+
+
+@dataclass
+@dataclass
+class TrialTiming:
+    """What the timing report needs of one bus trial (see `timing_stats`)."""
+
+    arrival_s: np.ndarray
+    missing: int = 0
+    ecu_deadline_misses: int | None = None
+
+
+@dataclass
+class BusTrial(TrialData):
+    """One trial as the TCU saw it: the `TrialData` the learning loop takes
+    (bench truth NaN where the ECU sends none; chamber_pressure and spool_pos
+    NaN: not on the bus), plus, arrays shape (N,):
+
+    current [mA] (commanded); arrival_s [s] clock time at which each
+    measurement was handled (NaN if it never came); missing: measurements that
+    never came; ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of
+    the trial from its last `ECU_Status` (None if it sent none).
+    """
+
+    current: np.ndarray = None
+    arrival_s: np.ndarray = None
+    missing: int = 0
+    bad_ticks: int = 0
+    retries: int = 0
+    ecu_deadline_misses: int | None = None
+    ecu_rejected_cmds: int | None = None
+    has_bench_truth: bool = True
+    dropped_frames: dict = field(default_factory=dict)
+
+    @property
+    def timing(self) -> TrialTiming:
+        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses)
+
+
+class TcuNode:
+    """The TCU's bus side.
+
+    Parameters
+    ----------
+    bus : can.BusABC.  clock : `now()` [s], `sleep_until(t)`.
+    observer : ilc_core.observer.observer.Observer (any kernel); reset at each trial start.
+    Ts : tick [s] (the observer's).
+    realtime : False = lockstep, True = the ECU's 1 kHz pace.
+    expect_bench_truth : wait for `ECU_BenchTruth` after each measurement
+        (a simulated ECU sends it; a HIL bench ECU does not).
+    """
+
+    def __init__(self, bus, clock, observer, *, Ts: float, codec: Codec | None = None,
+                 realtime: bool = False, expect_bench_truth: bool = True,
+                 answer_timeout_s: float = ANSWER_TIMEOUT_S, pump=None,
+                 budget: SampleBudget = SampleBudget(), retry_s: float = RETRY_S,
+                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS):
+        self.bus, self.clock, self.observer = bus, clock, observer
+        self.Ts = float(Ts)
+        self.codec = codec if codec is not None else Codec()
+        self.realtime = bool(realtime)
+        self.expect_bench_truth = bool(expect_bench_truth)
+        self.answer_timeout_s = float(answer_timeout_s)
+        self.pump = pump
+        self.budget, self.retry_s, self.max_retries = budget, float(retry_s), int(max_retries)
+        self._sup_meas = MessageSupervisor(MEAS, meas_timeout_ticks * self.Ts if realtime else None)
+        self._sup_status = MessageSupervisor(STATUS, None, SupervisionSettings(max_counter_step=15))
+        self.ecu_status: dict | None = None   # signals of the last valid ECU_Status
+        self.dropped: dict[str, int] = {}
+        self._meas_mod = self.codec.tick_modulus(MEAS)
+        self._bench_mod = self.codec.tick_modulus(BENCH)
+        self._where = "waiting for the ECU"
+
+    # ---- receiving ---------------------------------------------------------
+    def _recv(self, timeout: float):
+        if self.pump is not None:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is not None:
+                return msg
+            self.pump()
+            msg = self.bus.recv(timeout=0.0)
+            if msg is not None:
+                return msg
+            timeout = min(timeout, 1e-3)  # the in-process ECU had nothing to say: let time pass
+        t0 = self.clock.now()
+        msg = self.bus.recv(timeout=timeout)
+        if msg is None:
+            self.clock.sleep_until(t0 + timeout)  # a test's manual clock moves on too
+        return msg
+
+    def _next(self, deadline: float, what: str, *, quiet_until: float | None = None):
+        """The next decoded frame of the ECU that passed its checks, or BusTimeout
+        at `deadline`; None at `quiet_until` (a lockstep retry is due)."""
+        while True:
+            now = self.clock.now()
+            remaining = deadline - now
+            if remaining <= 0:
+                raise BusTimeout(f"no {what} from the ECU within {self.answer_timeout_s:g} s "
+                                 f"({self._where})")
+            wait = min(remaining, 0.1)
+            if quiet_until is not None:
+                wait = min(wait, max(quiet_until - now, 0.0))
+            msg = self._recv(wait)  # looks at the bus at least once, even when the quiet time is up
+            if msg is None:
+                if quiet_until is not None and self.clock.now() >= quiet_until:
+                    return None
+                continue
+            d = self.codec.decode(msg)
+            if d.name == STATUS:
+                if not self._sup_status.check(d, self.clock.now()):
+                    self._count(self._sup_status.last_refusal)
+                    continue
+                self.ecu_status = d.signals
+            elif d.name == MEAS:
+                if not self._sup_meas.check(d, self.clock.now()):
+                    self._count(self._sup_meas.last_refusal)
+                    continue
+            elif d.name == BENCH and d.status != "ok":
+                self._count(d.status)
+                continue
+            return d
+
+    def _count(self, why: str) -> None:
+        self.dropped[why] = self.dropped.get(why, 0) + 1
+
+    def wait_for_ecu(self, timeout_s: float) -> dict:
+        """Block until a valid `ECU_Status` arrives (SPEC §8.3 start-up); its signals."""
+        deadline = self.clock.now() + timeout_s
+        self._where = "waiting for the ECU"
+        while True:
+            d = self._next(deadline, "ECU_Status")
+            if d.name == STATUS:
+                return d.signals
+
+    def _await_status(self, trial: int, states: tuple[str, ...]) -> dict:
+        deadline = self.clock.now() + self.answer_timeout_s
+        while True:
+            d = self._next(deadline, f"ECU_Status {'/'.join(states)} for trial {trial}")
+            if d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] in states:
+                return d.signals
+
+    def _check_status(self, trial: int, d) -> None:
+        s = d.signals
+        if s["Status_State"] in ("idle", "safe_state", "fault") or s["Status_Trial"] != trial:
+            reason = f"ecu_{s['Status_State']}" + (f"_{s['Status_Fault']}" if s["Status_Fault"] != "none" else "")
+            raise TrialAborted(f"the ECU left trial {trial}: state {s['Status_State']}, trial "
+                                 f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
+
+    # ---- a trial -----------------------------------------------------------
+    def start_trial(self, trial: int, n_ticks: int) -> None:
+        """Send `start` and wait for `running` of this trial; a start (or its
+        answer) lost on the way is sent again after `retry_s`, `max_retries` times."""
+        self._where = f"start of trial {trial}"
+        start = {"TrialCtrl_Request": "start", "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        self.bus.send(self.codec.encode(CTRL, start))
+        deadline = self.clock.now() + self.answer_timeout_s
+        retry_at, retries = self.clock.now() + self.retry_s, 0
+        while True:
+            d = self._next(deadline, f"ECU_Status running for trial {trial}",
+                           quiet_until=retry_at if retries < self.max_retries else None)
+            if d is None:
+                retries += 1
+                self.bus.send(self.codec.encode(CTRL, start))
+                retry_at = self.clock.now() + self.retry_s
+            elif d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] == "running":
+                return
+
+    def abort(self, trial: int = 0) -> None:
+        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": "abort", "TrialCtrl_Trial": trial,
+                                               "TrialCtrl_Ticks": 0}))
+
+    def run_trial(self, trial: int, current) -> BusTrial:
+        """Play `current` (N,) [mA] as trial `trial` (>= 1) and return what came back."""
+        u = np.ascontiguousarray(current, dtype=np.float64)
+        n = u.shape[0]
+        self.start_trial(trial, n)
+        out = BusTrial(t=np.arange(n) * self.Ts, current=u.copy(), torque_meas=np.full(n, np.nan),
+                       x_hat=np.empty((n, 2)), torque_true=np.full(n, np.nan),
+                       piston_pos=np.full(n, np.nan), chamber_pressure=np.full(n, np.nan),
+                       spool_pos=np.full(n, np.nan), arrival_s=np.full(n, np.nan),
+                       has_bench_truth=self.expect_bench_truth)
+        self.observer.reset()
+        self._sup_meas.restart(self.clock.now() + self.Ts)
+        try:
+            if self.realtime:
+                self._realtime(trial, u, out)
+            else:
+                self._lockstep(trial, u, out)
+        except BusError:
+            try:
+                self.abort(trial)
+            except Exception:  # the bus may be what failed; the original error says more
+                pass
+            raise
+        done = self.ecu_status if (self.ecu_status and self.ecu_status["Status_Trial"] == trial
+                                   and self.ecu_status["Status_State"] == "done") else None
+        if done is None:
+            self._where = f"end of trial {trial}"
+            done = self._await_status(trial, ("done",))
+        out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
+        out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
+        out.dropped_frames = dict(self.dropped)
+        self._apply_budget(trial, out)
+        return out
+
+    def _apply_budget(self, trial: int, out: BusTrial) -> None:
+        """Keep the trial (bridging its few bad samples) or raise TrialAborted."""
+        meas_bad = ~np.isfinite(out.torque_meas)
+        bench_bad = ~np.isfinite(out.torque_true) if out.has_bench_truth else np.zeros_like(meas_bad)
+        misses = out.ecu_deadline_misses or 0
+        out.bad_ticks = int((meas_bad | bench_bad).sum()) + misses
+        limit = self.budget.limit(out.torque_meas.shape[0])
+        if out.bad_ticks > limit:
+            raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
+                               f"bench samples missing, {misses} deadline misses: more than the budget of "
+                               f"{limit} bad ticks", "bad_samples")
+        for bad in (meas_bad, bench_bad):
+            if np.any(bad[1:] & bad[:-1]):
+                raise TrialAborted(f"trial {trial}: two adjacent samples missing", "adjacent_bad_samples")
+        if meas_bad.any():
+            bridge(out.torque_meas, meas_bad)
+        if out.has_bench_truth and bench_bad.any():
+            bridge(out.torque_true, bench_bad)
+            bridge(out.piston_pos, bench_bad)
+
+    def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
+        send, enc, step, pump = self.bus.send, self.codec.encode, self.observer.step, self.pump
+        x = np.array(self.observer.x_hat0, dtype=float)
+        bench = self.expect_bench_truth
+        mmod, bmod = self._meas_mod, self._bench_mod
+        last_y = np.nan
+        for k in range(u.shape[0]):
+            self._where = f"trial {trial}, tick {k}"
+            cmd = {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}
+            send(enc(CMD, cmd))
+            if pump is not None:
+                pump()  # the in-process ECU answers now: no empty look at the bus first
+            deadline = self.clock.now() + self.answer_timeout_s
+            retry_at = self.clock.now() + self.retry_s
+            retries = 0
+            got_meas, got_bench = False, not bench
+            while not (got_meas and got_bench):
+                d = self._next(deadline, "ECU_BenchTruth" if got_meas else "ECU_ClutchMeas", quiet_until=retry_at)
+                if d is None:  # the answer is late: ask again, or give the tick up
+                    if retries >= self.max_retries:
+                        break
+                    retries += 1
+                    out.retries += 1
+                    send(enc(CMD, cmd))
+                    retry_at = self.clock.now() + self.retry_s
+                elif d.name == MEAS and not got_meas and d.signals["ClutchMeas_Tick"] == k % mmod:
+                    out.torque_meas[k] = d.signals["ClutchMeas_Torque"]
+                    out.arrival_s[k] = self.clock.now()
+                    got_meas = True
+                elif d.name == BENCH and not got_bench and d.signals["Bench_Tick"] == k % bmod:
+                    out.torque_true[k] = d.signals["Bench_TorqueTrue"]
+                    out.piston_pos[k] = d.signals["Bench_PistonPos"]
+                    got_bench = True
+                elif d.name == STATUS:
+                    self._check_status(trial, d)
+            y = out.torque_meas[k]
+            if not got_meas:  # the budget decides about the trial; the observer holds the last y
+                out.missing += 1
+                y = last_y if np.isfinite(last_y) else 0.0
+            out.x_hat[k] = x
+            x = step(u[k], y)
+            last_y = y
+
+    def _realtime(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
+        n = u.shape[0]
+        send, enc, step = self.bus.send, self.codec.encode, self.observer.step
+        mmod, bmod = self._meas_mod, self._bench_mod
+        x = np.array(self.observer.x_hat0, dtype=float)
+        send(enc(CMD, {"ClutchCmd_Current": u[0], "ClutchCmd_Tick": 0}))
+        sent = 0            # the last tick whose command went out
+        k_next = 0          # the next tick whose measurement the observer needs
+        last_y = np.nan
+        # the ECU's tick k starts about when its measurement k arrives; the command of tick
+        # j is due half a tick before: on the measurement of tick j-1, or by the clock if
+        # that measurement is lost or late (both nodes run on the clock, SPEC §8.3)
+        t_ref, k_ref = self.clock.now(), -1
+        while k_next < n:
+            self._where = f"trial {trial}, tick {k_next} (real time)"
+            now = self.clock.now()
+            if self._sup_meas.poll(now) == "invalid":
+                why = self._sup_meas.reason
+                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas {'timed out' if why == 'timeout' else 'invalid'} "
+                                   f"at tick {k_next}", f"meas_{why}")
+            due = t_ref + (sent - k_ref + 0.5) * self.Ts
+            if sent + 1 < n and now >= due - 1e-9:
+                sent += 1
+                send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
+                continue
+            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas",
+                           quiet_until=min(now + self.Ts, due) if sent + 1 < n else now + self.Ts)
+            if d is None:  # nothing for a while: the clock may have made a command due
+                continue
+            if d.name == MEAS:
+                ahead = (d.signals["ClutchMeas_Tick"] - k_next) % mmod
+                if ahead >= mmod // 2:
+                    continue  # an old measurement, overtaken (its counter check refuses it too)
+                k = k_next + ahead
+                if k >= n:
+                    continue
+                y = d.signals["ClutchMeas_Torque"]
+                out.torque_meas[k] = y
+                out.arrival_s[k] = t_ref = self.clock.now()
+                k_ref = k
+                if sent < k + 1 < n:
+                    sent = k + 1
+                    send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
+                # ticks whose measurement never came: hold the last one (SPEC leaves it to the TCU)
+                for j in range(k_next, k):
+                    out.missing += 1
+                    out.x_hat[j] = x
+                    x = step(u[j], last_y if np.isfinite(last_y) else y)
+                out.x_hat[k] = x
+                x = step(u[k], y)
+                last_y = y
+                k_next = k + 1
+            elif d.name == BENCH:
+                # bench k follows meas k: k_next - 1, or k_next itself if that measurement was lost
+                k = k_next - (k_next - d.signals["Bench_Tick"]) % bmod
+                if 0 <= k < n and not np.isfinite(out.torque_true[k]):
+                    out.torque_true[k] = d.signals["Bench_TorqueTrue"]
+                    out.piston_pos[k] = d.signals["Bench_PistonPos"]
+            elif d.name == STATUS:
+                if d.signals["Status_State"] == "done" and d.signals["Status_Trial"] == trial:
+                    break
+                self._check_status(trial, d)
+        # the bench truth of the last tick follows its measurement
+        if self.expect_bench_truth and not np.isfinite(out.torque_true[n - 1]):
+            deadline = self.clock.now() + self.answer_timeout_s
+            while True:
+                d = self._next(deadline, "ECU_BenchTruth of the last tick")
+                if d.name == BENCH and d.signals["Bench_Tick"] == (n - 1) % bmod:
+                    out.torque_true[n - 1] = d.signals["Bench_TorqueTrue"]
+                    out.piston_pos[n - 1] = d.signals["Bench_PistonPos"]
+                    break
+                if d.name == STATUS and d.signals["Status_State"] == "done":
+                    break
+        for j in range(k_next, n):  # measurements lost at the very end
+            out.missing += 1
+            out.x_hat[j] = x
+            x = step(u[j], last_y)
+
+
+def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
+    """Tick-period jitter of the measurements' arrival, over trials: |period - Ts|
+    per consecutive pair of ticks, median / p99 / max in ms; plus the ECU's
+    deadline misses and the samples that never came."""
+    dev = []
+    for tr in trials:
+        a = tr.arrival_s
+        ok = np.isfinite(a[1:]) & np.isfinite(a[:-1])
+        dev.append(np.abs(np.diff(a)[ok] - Ts))
+    dev = np.concatenate(dev) if dev else np.zeros(0)
+    misses = [tr.ecu_deadline_misses for tr in trials]
+    return {
+        "period_jitter_ms": {
+            "median": float(np.median(dev) * 1e3) if dev.size else None,
+            "p99": float(np.percentile(dev, 99) * 1e3) if dev.size else None,
+            "max": float(dev.max() * 1e3) if dev.size else None,
+        },
+        "deadline_misses": int(sum(m for m in misses if m is not None)) if any(m is not None for m in misses) else None,
+        "missing_samples": int(sum(tr.missing for tr in trials)),
+        "trials": len(trials),
+    }

@@ -1,0 +1,77 @@
+"""Trials over the bus, for the learning loop: `BusTrials` is the trial source
+of `run_learning_on` that plays each trial through a `TcuNode`; `LocalEcu`
+runs the clutch ECU node in this process, for the embedded default (python-can's
+`virtual` interface) or `--ecu local`.
+
+Nothing here opens a bus: the CLI does (clutch_ilc.commands._bus) and passes
+the buses in.
+"""
+from __future__ import annotations
+
+import threading
+
+from firmware_sim.ecu_node import EcuNode
+
+from clutch_ilc.tcu.node import BusTrial, TcuNode, TrialTiming, timing_stats
+
+
+class BusTrials:
+    """Trial source over the bus: `run_trial(i, u)` plays trial i through `tcu`
+    and returns its `BusTrial` (a `TrialData`).
+
+    Keeps every trial's timing (arrival of the measurements, the ECU's
+    deadline misses) for `timing()`.
+    """
+
+    def __init__(self, tcu: TcuNode):
+        self.tcu = tcu
+        self.timings: list[TrialTiming] = []
+
+    def run_trial(self, trial: int, current) -> BusTrial:
+        bt = self.tcu.run_trial(trial, current)
+        self.timings.append(bt.timing)
+        return bt
+
+    def timing(self) -> dict:
+        """Jitter and deadline misses over every trial played (tcu_node.timing_stats)."""
+        return timing_stats(self.timings, self.tcu.Ts)
+
+
+class LocalEcu:
+    """The ECU node in this process, on its own bus.
+
+    Lockstep: no thread; `pump` (the ECU's `service`) is what the TCU calls
+    before each wait, so a run is single-threaded and deterministic.
+    Real time: the node serves from a daemon thread on the wall clock until
+    `stop()`.
+    """
+
+    def __init__(self, node: EcuNode):
+        self.node = node
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+
+    @property
+    def pump(self):
+        return None if self.node.realtime else self.node.service
+
+    def start(self) -> "LocalEcu":
+        if self.node.realtime and self._thread is None:
+            self._thread = threading.Thread(target=self._serve, name="clutch-ecu", daemon=True)
+            self._thread.start()
+        else:
+            self.node.poll()  # the first ECU_Status goes out at once
+        return self
+
+    def _serve(self) -> None:
+        try:
+            self.node.serve(self._stop)
+        except BaseException as exc:  # reported by stop(); the TCU times out meanwhile
+            self.error = exc
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None

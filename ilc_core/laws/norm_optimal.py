@@ -1,0 +1,308 @@
+"""Norm-optimal learning along the observer estimate (SPEC §6, docs/algorithms.md §3.5).
+
+After trial i the nominal model (SPEC §2) is linearised along the observer's
+estimate x_hat_i (N, 2) at the observer's own fixed step (`substeps` Euler
+sub-steps of h = Ts / substeps per tick, the current held over the tick):
+
+    dx_{k+1} = A_k dx_k + B_k du_k,   dy_k = C_k dx_k,   dx_0 = 0
+    A_k = (I + h J_k)^n,  B_k = sum_{j<n} (I + h J_k)^j (0, h g),  C_k = (h'(x_hat_1,k), 0)
+
+with J_k = df/dx(x_hat_i,k).  G (N x N, lower triangular, zero diagonal: y_k
+is measured before u_k acts) is the lifted map du -> dy.  With e_i = Q(y_d - y_i)
+the Q-filtered measured torque error, the update is
+
+    du = argmin ||e_i - G du||^2 + w_u ||du||^2 + w_d ||D du||^2
+    u_{i+1} = clip(u_i + beta_i du, 0, 1200)
+
+D the (N-1) x N first difference.  Units: e [N m], du [mA], so w_u and w_d are
+in (N m / mA)^2.  The step beta_i comes from a `BetaSchedule` over the trial
+number, one for the whole trial or, with a `PhasedSchedule`, one before and
+one after contact (beta_i(t), per tick: the fill learns slowly and needs the
+long full step, the pressure-led torque ramp learns in a few trials and then
+needs a small step to average the noise).
+
+Kernels: kernel="f64" (compiled `_norm_optimal.pyx`: one backward Riccati
+sweep and one forward sweep, O(N)), "oracle" (this module: G formed
+explicitly, the normal equations solved densely, O(N^3)), and "q", which runs
+the float64 kernel: the update has no fixed-point version (as for plead).
+
+This module never imports the bus, a clock or threads (STYLE 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ilc_core.errors import ConfigError, ShapeError
+from ilc_core.laws.ilc import KERNELS, PADLEN, U_MAX, U_MIN, QFilterSettings, _LawBase, qfilter_oracle
+from clutch_model.model import ClutchModel
+from clutch_model.params import ClutchParams
+from ilc_core.reference import Reference
+
+#: doubles of the compiled kernel's work buffer per tick (A 4, B 2, C 1, e 1, gain 4)
+WORK_PER_TICK = 12
+
+
+@dataclass(frozen=True)
+class BetaSchedule:
+    """Step beta_i of the update after trial i (1-based).
+
+        beta_i = beta0                                      for i <= hold
+        beta_i = max(beta_min, beta0 (hold / i)^decay)      for i > hold
+
+    decay = 0 is a constant step; decay = 1 a harmonic fall (the running
+    average of stochastic approximation), which averages the measurement noise
+    that each update feeds into the input.
+    """
+
+    beta0: float = 1.0
+    hold: int = 10
+    decay: float = 1.0
+    beta_min: float = 0.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.beta0) and 0.0 < self.beta0 <= 2.0):
+            raise ConfigError(f"beta0 = {self.beta0!r}: must lie in (0, 2]")
+        if isinstance(self.hold, bool) or not isinstance(self.hold, int) or self.hold < 1:
+            raise ConfigError(f"beta hold = {self.hold!r}: must be an integer >= 1")
+        if not (math.isfinite(self.decay) and self.decay >= 0.0):
+            raise ConfigError(f"beta decay = {self.decay!r}: must be >= 0")
+        if not (math.isfinite(self.beta_min) and 0.0 <= self.beta_min <= self.beta0):
+            raise ConfigError(f"beta_min = {self.beta_min!r}: must lie in [0, beta0 = {self.beta0!r}]")
+
+    def beta(self, trial: int) -> float:
+        """beta_i for the update after trial `trial` (>= 1)."""
+        if trial < 1:
+            raise ConfigError(f"trial numbers start at 1, got {trial!r}")
+        if trial <= self.hold:
+            return float(self.beta0)
+        return float(max(self.beta_min, self.beta0 * (self.hold / trial) ** self.decay))
+
+
+@dataclass(frozen=True)
+class PhasedSchedule:
+    """beta_i(t) (N,): the `fill` schedule before t_split, the `ramp` schedule after,
+    blended by a logistic of width blend_s [s] (as the proposed law's phase split).
+
+    t_split [s] is the time of the switch (SPEC §4's contact time plus a margin,
+    so that the contact itself learns with the fill's step)."""
+
+    fill: BetaSchedule
+    ramp: BetaSchedule
+    t_split: float
+    blend_s: float = 0.005
+
+    def __post_init__(self):
+        if not (math.isfinite(self.t_split) and math.isfinite(self.blend_s) and self.blend_s > 0):
+            raise ConfigError(f"phase split at {self.t_split!r} s with blend {self.blend_s!r} s: "
+                              f"both must be finite, the blend > 0")
+
+    def after(self, t: np.ndarray) -> np.ndarray:
+        """The ramp's share of the step at t [s]: a logistic, 0 well before t_split, 1 well after."""
+        return 0.5 * (1.0 + np.tanh(0.5 * (np.asarray(t, dtype=float) - self.t_split) / self.blend_s))
+
+    def profile(self, trial: int, t: np.ndarray, after: np.ndarray | None = None) -> np.ndarray:
+        """beta_i(t_k) for the update after trial `trial`, shape of t [s] (`after`: `self.after(t)`)."""
+        w = self.after(t) if after is None else after
+        fill = self.fill.beta(trial)
+        return fill + (self.ramp.beta(trial) - fill) * w
+
+    def describe(self) -> dict:
+        return {"fill": asdict(self.fill), "ramp": asdict(self.ramp), "t_split_s": self.t_split,
+                "blend_s": self.blend_s}
+
+
+# ---------------------------------------------------------------------------
+# NumPy oracle
+
+def lifted_model_oracle(model: ClutchModel, x_hat: np.ndarray, Ts: float,
+                        substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A (N, 2, 2), B (N, 2) [m/mA], C (N,) [N m/m] along x_hat (N, 2) [m]."""
+    x_hat = np.asarray(x_hat, dtype=float)
+    n = x_hat.shape[0]
+    h = Ts / substeps
+    J = model.jacobian(x_hat[:, 0], x_hat[:, 1])
+    S = np.eye(2) + h * J                      # (N, 2, 2): one Euler sub-step
+    A = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
+    B = np.zeros((n, 2))
+    bg = np.array([0.0, h * model.g])
+    for _ in range(substeps):
+        B = np.einsum("kij,kj->ki", S, B) + bg
+        A = np.einsum("kij,kjl->kil", S, A)
+    return A, B, np.asarray(model.torque_d1(x_hat[:, 0]), dtype=float)
+
+
+def lifted_matrix(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """G (N, N) [N m/mA]: G[k, j] = C_k A_{k-1} ... A_{j+1} B_j for j < k, else 0."""
+    n = C.shape[0]
+    G = np.empty((n, n))
+    X = np.zeros((2, n))          # column j: the state response at tick k to a unit du_j
+    for k in range(n):
+        G[k] = C[k] * X[0]
+        X = A[k] @ X
+        X[:, k] += B[k]
+    return G
+
+
+def difference_matrix(n: int) -> np.ndarray:
+    """D (n - 1, n): (D du)_k = du_{k+1} - du_k."""
+    return np.diff(np.eye(n), axis=0)
+
+
+def norm_optimal_step_oracle(G: np.ndarray, e: np.ndarray, w_u: float, w_d: float) -> np.ndarray:
+    """du (N,) = (G'G + w_u I + w_d D'D)^-1 G' e, dense."""
+    n = e.shape[0]
+    D = difference_matrix(n)
+    return np.linalg.solve(G.T @ G + w_u * np.eye(n) + w_d * D.T @ D, G.T @ e)
+
+
+def norm_optimal_oracle(model: ClutchModel, u, y, x_hat, y_ref0, w_u: float, w_d: float, beta,
+                        cutoff_hz: float, Ts: float, substeps: int) -> np.ndarray:
+    """The whole update in NumPy: u_{i+1} (N,) [mA]; beta a scalar or (N,) per tick."""
+    e = qfilter_oracle(np.asarray(y_ref0, float) - np.asarray(y, float), cutoff_hz, Ts)
+    G = lifted_matrix(*lifted_model_oracle(model, x_hat, Ts, substeps))
+    du = norm_optimal_step_oracle(G, e, w_u, w_d)
+    return np.clip(np.asarray(u, float) + beta * du, U_MIN, U_MAX)
+
+
+# ---------------------------------------------------------------------------
+# Python layer
+
+def _check_weights(w_u: float, w_d: float) -> None:
+    if not (math.isfinite(w_u) and w_u > 0):
+        raise ConfigError(f"norm-optimal w_u = {w_u!r}: must be > 0 (it keeps the update finite where "
+                          f"the input cannot move the torque, e.g. the last ticks)")
+    if not (math.isfinite(w_d) and w_d >= 0):
+        raise ConfigError(f"norm-optimal w_d = {w_d!r}: must be >= 0")
+
+
+def lifted_model(params: ClutchParams, x_hat: np.ndarray, Ts: float, substeps: int, *,
+                 kernel: str = "f64") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The model linearised along x_hat (N, 2) [m]: A (N, 2, 2), B (N, 2), C (N,)."""
+    x_hat = np.ascontiguousarray(x_hat, dtype=np.float64)
+    if x_hat.ndim != 2 or x_hat.shape[1] != 2 or x_hat.shape[0] < 1:
+        raise ShapeError(f"x_hat must have shape (N, 2), got {x_hat.shape}")
+    if int(substeps) < 1 or not Ts > 0:
+        raise ConfigError(f"lifted model needs Ts > 0 and substeps >= 1, got {Ts!r}, {substeps!r}")
+    if kernel == "oracle":
+        return lifted_model_oracle(ClutchModel(params), x_hat, Ts, int(substeps))
+    from ilc_core.laws import _norm_optimal
+    n = x_hat.shape[0]
+    A, B, C = np.empty((n, 2, 2)), np.empty((n, 2)), np.empty(n)
+    _norm_optimal.lifted_model(params, x_hat, float(Ts), int(substeps), A, B, C)
+    return A, B, C
+
+
+def solve_step(A: np.ndarray, B: np.ndarray, C: np.ndarray, e: np.ndarray, w_u: float, w_d: float, *,
+               kernel: str = "f64") -> np.ndarray:
+    """du (N,) [mA] minimising ||e - G du||^2 + w_u ||du||^2 + w_d ||D du||^2 for the lifted
+    model (A, B, C) and error e (N,) [N m]."""
+    e = np.ascontiguousarray(e, dtype=np.float64)
+    n = e.shape[0]
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    B = np.ascontiguousarray(B, dtype=np.float64)
+    C = np.ascontiguousarray(C, dtype=np.float64)
+    if e.ndim != 1 or A.shape != (n, 2, 2) or B.shape != (n, 2) or C.shape != (n,) or n < 1:
+        raise ShapeError(f"need A (N, 2, 2), B (N, 2), C (N,), e (N,); got {A.shape}, {B.shape}, "
+                         f"{C.shape}, {e.shape}")
+    _check_weights(w_u, w_d)
+    if kernel == "oracle":
+        return norm_optimal_step_oracle(lifted_matrix(A, B, C), e, w_u, w_d)
+    from ilc_core.laws import _norm_optimal
+    du = np.empty(n)
+    _norm_optimal.solve(A, B, C, e, float(w_u), float(w_d), np.empty((n, 4)), du)
+    return du
+
+
+class NormOptimalLaw(_LawBase):
+    """Norm-optimal ILC on the nominal model linearised along the observer estimate.
+
+    Parameters
+    ----------
+    params : the nominal model (what the controller knows).
+    reference : the torque reference y_d is `reference.torque` (N,) [N m].
+    Ts : tick [s]; substeps : the observer's Euler sub-steps per tick.
+    w_u, w_d : weights on ||du||^2 and ||D du||^2 [(N m/mA)^2].
+    schedule : the step over trials: a `BetaSchedule` (one step for the whole trial)
+        or a `PhasedSchedule` (one before and one after contact).
+    qfilter : the zero-phase Q-filter on the torque error.
+    kernel : "f64" (compiled), "oracle" (dense NumPy) or "q" (runs "f64": no fixed-point version).
+
+    `update(trial)` uses the trial's number (`trial.number`, 1-based, as the
+    learning loop's StoredTrial carries it) when it is set (> 0) and otherwise
+    counts its own calls since `reset()`, so a run that replays or resumes
+    gets the step of the trial it is at.
+    """
+
+    name = "norm-optimal"
+
+    def __init__(self, params: ClutchParams, reference: Reference, Ts: float, *, w_u: float, w_d: float = 0.0,
+                 schedule: BetaSchedule | PhasedSchedule = BetaSchedule(),
+                 qfilter: QFilterSettings = QFilterSettings(),
+                 substeps: int = 4, kernel: str = "f64"):
+        super().__init__(params, reference, Ts, qfilter.cutoff_hz, kernel)
+        _check_weights(w_u, w_d)
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"norm-optimal substeps = {substeps!r}: must be an integer >= 1")
+        self.w_u, self.w_d, self.schedule, self.substeps = float(w_u), float(w_d), schedule, int(substeps)
+        if not isinstance(schedule, (BetaSchedule, PhasedSchedule)):
+            raise ConfigError(f"norm-optimal schedule must be a BetaSchedule or PhasedSchedule, "
+                              f"got {type(schedule).__name__}")
+        self.y_ref0 = np.ascontiguousarray(reference.torque, dtype=np.float64)
+        self.t = np.asarray(reference.t, dtype=float)
+        self._after = schedule.after(self.t) if isinstance(schedule, PhasedSchedule) else None
+        self._work_no = np.empty(WORK_PER_TICK * self.n)
+        self._du = np.empty(self.n)
+        self._count = 0
+
+    def reset(self) -> None:
+        """Forget the trials counted so far (the next update is the one after trial 1)."""
+        self._count = 0
+
+    def update(self, trial) -> np.ndarray:
+        number = getattr(trial, "number", 0) or 0
+        self._count = int(number) if number > 0 else self._count + 1
+        return self.update_arrays(trial.current, trial.torque_meas, trial.x_hat,
+                                  beta=self.beta_profile(self._count))
+
+    def beta_profile(self, trial: int) -> np.ndarray:
+        """The step beta_i(t_k) (N,) of the update after trial `trial` (1-based)."""
+        if isinstance(self.schedule, PhasedSchedule):
+            return self.schedule.profile(trial, self.t, self._after)
+        return np.full(self.n, self.schedule.beta(trial))
+
+    def update_arrays(self, u, y, x_hat, *, beta=1.0) -> np.ndarray:
+        """u_{i+1} (N,) [mA] = clip(u + beta du) from u (N,) [mA], y (N,) [N m], x_hat (N, 2) [m];
+        beta a scalar or (N,), the step per tick."""
+        u, y, x_hat = self._check(u, y, x_hat)
+        beta = np.ascontiguousarray(np.broadcast_to(np.asarray(beta, dtype=np.float64), (self.n,)))
+        if not (np.all(np.isfinite(beta)) and np.all(beta >= 0)):
+            raise ConfigError("norm-optimal beta must be finite and >= 0 on every tick")
+        if self.kernel == "oracle":
+            return norm_optimal_oracle(self.model, u, y, x_hat, self.y_ref0, self.w_u, self.w_d, beta,
+                                       self.cutoff_hz, self.Ts, self.substeps)
+        from ilc_core.laws import _norm_optimal
+        out = np.empty(self.n)
+        _norm_optimal.update(self.params, u, y, x_hat, self.y_ref0, self.b, self.a, self.zi, self.Ts,
+                             self.substeps, self.w_u, self.w_d, beta, U_MIN, U_MAX,
+                             self._work, self._work_no, self._du, out)
+        return out
+
+    @property
+    def last_step(self) -> np.ndarray:
+        """du (N,) [mA] of the last compiled update (before beta and the clip)."""
+        return self._du.copy()
+
+    def describe(self) -> dict:
+        s = self.schedule
+        schedule = s.describe() if isinstance(s, PhasedSchedule) else asdict(s)
+        return {"name": self.name, "w_u": self.w_u, "w_d": self.w_d, "q_cutoff_hz": self.cutoff_hz,
+                "schedule": schedule, "substeps": self.substeps, "kernel": self.kernel,
+                "kernel_run": "f64" if self.kernel == "q" else self.kernel}
+
+
+__all__ = ["BetaSchedule", "PhasedSchedule", "NormOptimalLaw", "lifted_model", "lifted_model_oracle", "lifted_matrix",
+           "difference_matrix", "norm_optimal_step_oracle", "norm_optimal_oracle", "solve_step",
+           "KERNELS", "PADLEN"]

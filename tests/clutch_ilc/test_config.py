@@ -1,0 +1,90 @@
+"""Configuration: defaults load, bad values are refused with one line naming
+the key, both from load_config and through the CLI (one line, exit 1)."""
+import pytest
+
+from clutch_ilc.cli import main
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.errors import ConfigError
+
+BAD_CONFIGS = [
+    # (TOML text, text the message must contain)
+    ("[plant]\nmass_of_spool = 1.0\n", "mass_of_spool"),
+    ("[colours]\nred = 1\n", "colours"),
+    ("[nominal]\nA_p = \"big\"\n", "A_p"),
+    ("[plant]\nsubsteps = 2.5\n", "substeps"),
+    ("[noise]\nseed = true\n", "seed"),
+    ("[nominal]\nA_p = -4.981e-3\n", "A_p"),
+    ("[nominal]\nA_f = 0.0\n", "A_f"),
+    ("[trial]\nTs = 0.0\n", "Ts"),
+    ("[trial]\nTs = -1e-3\n", "Ts"),
+    ("[trial]\nT = 0.4005\n", "T = 0.4005"),
+    ("[trial]\nTs = 3e-3\n", "whole multiple of Ts"),
+    ("[nominal]\nsigma = nan\n", "sigma"),
+    ("not toml at all = = =\n", "not valid TOML"),
+    ("[plead]\ncutoff_hz = 600.0\n", "[plead] cutoff_hz"),
+    ("[proposed]\nupdate_cutoff_hz = 600.0\n", "[proposed] update_cutoff_hz"),
+    ("[trial]\nTs = 1e-2\nT = 0.4\n", "[proposed] error_cutoff_hz"),
+    ("[observer]\nx1_initial = 1.0\n", "[observer] x1_initial"),
+    ("[observer]\nx2_initial = -1e-3\n", "[observer] x2_initial"),
+    ("[noise]\ntruncate_sigmas = 1e-7\n", "[noise] truncate_sigmas"),
+    ("[proposed]\nvariant = \"fast\"\n", "[proposed] variant"),
+]
+
+
+def test_defaults_load_and_match_the_spec():
+    cfg = load_config()
+    assert cfg.trial.Ts == 1e-3 and cfg.trial.n_ticks == 400
+    assert cfg.noise.sigma_w == 1.0 and cfg.noise.truncate_sigmas == 3.0
+    assert cfg.plant.substeps == 10
+    assert cfg.plant_params.I_0 == 55.0
+    assert cfg.plant_params.F_s == pytest.approx(593.3 * 1.03)
+
+
+def test_a_partial_file_overrides_only_its_keys(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[noise]\nseed = 42\n[plant]\nk_ff = 0.0\n")
+    cfg = load_config(path)
+    assert cfg.noise.seed == 42 and cfg.plant.k_ff == 0.0
+    assert cfg.noise.sigma_w == 1.0 and cfg.plant.m_s == 5e-3
+
+
+def test_written_config_loads_back_identically(tmp_path):
+    cfg = load_config().with_values("noise", seed=7)
+    cfg.write(tmp_path / "config.toml")
+    again = load_config(tmp_path / "config.toml")
+    assert again.to_dict() == cfg.to_dict()
+
+
+@pytest.mark.parametrize("text, names", BAD_CONFIGS)
+def test_load_config_refuses_naming_the_key(tmp_path, text, names):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert names in str(info.value)
+
+
+@pytest.mark.parametrize("text, names", BAD_CONFIGS)
+def test_cli_prints_one_line_and_exits_non_zero(tmp_path, capsys, text, names):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    rc = main(["simulate", "--config", str(path), "--out", str(tmp_path / "out")])
+    captured = capsys.readouterr()
+    assert rc == 1
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("clutch-ilc simulate: error:") and names in lines[0]
+    assert "Traceback" not in captured.err
+    assert not (tmp_path / "out").exists()  # nothing written for a refused config
+
+
+def test_missing_config_file_is_one_line(tmp_path, capsys):
+    rc = main(["simulate", "--config", str(tmp_path / "nope.toml"), "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "nope.toml" in err[0]
+
+
+def test_seed_override_is_validated(tmp_path, capsys):
+    rc = main(["simulate", "--seed", "-3", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "seed" in err[0]

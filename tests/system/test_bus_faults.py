@@ -1,0 +1,171 @@
+"""Learning through bus faults (issue 8): every fault kind alone and mixed, in
+lockstep and in real time, injected on the TCU's frames (both directions).
+
+Real time runs here on a `ManualClock`, single-threaded: the TCU pumps the ECU
+node and a wait on the bus moves the clock one tick, so a real-time trial with
+faults is deterministic and the test does not depend on the machine's load."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from can_bridge.clock import ManualClock, MonotonicClock
+from can_bridge.faults import FaultyBus
+from can_bridge.virtual import FastVirtualBus
+from clutch_ilc.tcu.session import BusTrials
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.learning.loop import run_learning_on
+from clutch_ilc.learning.methods import build_method, shared_setup
+from clutch_ilc.tcu.node import TcuNode
+from firmware_sim.ecu_node import EcuNode
+
+_channels = itertools.count()
+FAULTS = {
+    "drop": "drop=0.01,seed=1",
+    "corrupt": "corrupt=0.01,seed=2",
+    "duplicate": "duplicate=0.01,seed=3",
+    "reorder": "reorder=0.01,seed=4",
+    "delay": "delay_ms=2,delay=0.01,seed=5",
+    "mixed": "drop=0.005,corrupt=0.002,duplicate=0.002,reorder=0.002,delay_ms=2,delay=0.005,seed=6",
+}
+TRIALS = 6
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(None)
+
+
+@pytest.fixture(scope="module")
+def shared(cfg):
+    return shared_setup(cfg)
+
+
+class SpyLaw:
+    def __init__(self, law):
+        self.law, self.name, self.seen = law, law.name, []
+
+    def update(self, trial):
+        assert np.all(np.isfinite(trial.torque_meas)) and np.all(np.isfinite(trial.x_hat))
+        self.seen.append((trial.number, trial.torque_meas.copy(), trial.current.copy()))
+        return self.law.update(trial)
+
+    def describe(self):
+        return self.law.describe()
+
+
+def learn(cfg, shared, *, realtime: bool, spec: str | None, trials: int = TRIALS):
+    ch = f"faults-{next(_channels)}"
+    clock = ManualClock() if realtime else MonotonicClock()
+    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
+    bus = FaultyBus(tcu_bus, spec, clock) if spec else tcu_bus
+    try:
+        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=realtime)
+        ecu.poll()
+        tcu = TcuNode(bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=realtime, pump=ecu.service,
+                      answer_timeout_s=0.5 if realtime else 2.0)
+        tcu.wait_for_ecu(2.0)
+        s = build_method(cfg, "proposed", shared=shared)
+        law = SpyLaw(s.law)
+        res = run_learning_on(BusTrials(tcu), law, s.reference.torque, s.reference.piston_position, s.u0, trials)
+        return res, law, (bus.counts if spec else {}), ecu
+    finally:
+        bus.shutdown()
+        ecu_bus.shutdown()
+
+
+@pytest.fixture(scope="module")
+def clean_lockstep(cfg, shared):
+    return learn(cfg, shared, realtime=False, spec=None)
+
+
+@pytest.fixture(scope="module")
+def clean_realtime(cfg, shared):
+    return learn(cfg, shared, realtime=True, spec=None)
+
+
+def test_realtime_on_a_manual_clock_equals_lockstep_without_faults(clean_lockstep, clean_realtime):
+    (a, _, _, _), (b, _, _, ecu) = clean_lockstep, clean_realtime
+    assert sum(ecu.counters.misses_per_trial) == 0
+    assert a.max_error_nm == b.max_error_nm and not b.discarded
+
+
+@pytest.mark.parametrize("fault", FAULTS)
+def test_lockstep_learns_exactly_the_fault_free_run(cfg, shared, clean_lockstep, fault):
+    res, law, counts, _ = learn(cfg, shared, realtime=False, spec=FAULTS[fault])
+    ref, ref_law, _, _ = clean_lockstep
+    assert sum(counts.values()) > 0, "the faults were not applied"
+    # lockstep resends what is lost and the ECU repeats its answers: the law sees the same trials
+    assert [n for n, _, _ in law.seen] == [n for n, _, _ in ref_law.seen] == list(range(1, TRIALS))
+    for (_, y, u), (_, y0, u0) in zip(law.seen, ref_law.seen):
+        np.testing.assert_array_equal(y, y0)
+        np.testing.assert_array_equal(u, u0)
+    if fault not in ("corrupt", "mixed"):  # a corrupted ECU_BenchTruth (no CRC by SPEC) moves a metric
+        assert res.max_error_nm == ref.max_error_nm
+
+
+@pytest.mark.parametrize("fault", FAULTS)
+def test_realtime_discards_what_it_must_and_stays_near_the_fault_free_run(cfg, shared, clean_realtime, fault):
+    res, law, counts, ecu = learn(cfg, shared, realtime=True, spec=FAULTS[fault])
+    ref, _, _, _ = clean_realtime
+    assert sum(counts.values()) > 0
+    assert res.iterations == TRIALS
+    assert [n for n, _, _ in law.seen] == list(range(1, TRIALS))   # each trial reached the law once
+    assert len(res.discarded) == res.summary()["discarded_trials"]["count"]
+    # every trial the ECU finished was learned from or discarded (a start may have been lost: <=)
+    assert ecu.counters.trials_done <= TRIALS + len(res.discarded)
+    # what the law produced stays within 1 mA of the fault-free run (bridged samples, held currents)
+    _, ref_law = clean_realtime[0], clean_realtime[1]
+    for (_, _, u), (_, _, u0) in zip(law.seen, ref_law.seen):
+        assert np.abs(u - u0).max() < 1.0
+    if fault not in ("corrupt", "mixed"):
+        # and the metrics within 5 % + 0.1 N m, trial by trial; with corruption a bench-truth frame
+        # (no CRC by SPEC §8.2) can carry a wrong torque into a metric, never into the law
+        d, r = np.array(res.max_error_nm), np.array(ref.max_error_nm)
+        assert np.all(np.abs(d - r) <= 0.05 * r + 0.1), np.abs(d - r).max()
+
+
+def test_realtime_heavy_loss_stops_the_run_rather_than_learning_from_it(cfg, shared):
+    # 3 % loss both ways: ~36 bad ticks a trial against a budget of 20
+    from clutch_ilc.learning.loop import RunStopped
+
+    with pytest.raises(RunStopped, match=r"trial 1 discarded 5 times in a row .*budget of 20 bad ticks"):
+        learn(cfg, shared, realtime=True, spec="drop=0.03,seed=11", trials=3)
+
+
+def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, shared):
+    """MEAS_TIMEOUT_TICKS ticks without a valid ECU_ClutchMeas: abort sent, trial discarded."""
+    from clutch_ilc.tcu.node import MEAS_TIMEOUT_TICKS, TrialAborted
+
+    ch = f"faults-{next(_channels)}"
+    clock = ManualClock()
+    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
+    try:
+        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=True)
+        ecu.poll()
+        tcu = TcuNode(tcu_bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=True, pump=ecu.service)
+        tcu.wait_for_ecu(1.0)
+        ecu.send_bench_truth = False
+        real_send = ecu.bus.send
+
+        def ecu_send(msg, timeout=None):  # the ECU's measurements stop after tick 100
+            if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > 100:
+                return
+            real_send(msg, timeout)
+
+        ecu.bus.send = ecu_send
+        tcu.expect_bench_truth = False
+        with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
+            tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+        assert exc.value.reason == "meas_timeout"
+        # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
+        late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
+        assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
+        ecu.service()
+        assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
+    finally:
+        tcu_bus.shutdown()
+        ecu_bus.shutdown()

@@ -1,0 +1,152 @@
+"""The learning loop over the bus: TCU node + ECU node on python-can's virtual
+interface, against the direct loop; real time at 1 kHz."""
+from __future__ import annotations
+
+import itertools
+
+import can
+import numpy as np
+import pytest
+
+from can_bridge.clock import MonotonicClock
+from can_bridge.virtual import FastVirtualBus
+from clutch_ilc.tcu.session import BusTrials, LocalEcu
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.learning.loop import DirectTrials, run_learning_on
+from clutch_ilc.learning.methods import METHODS, build_method, shared_setup
+from clutch_ilc.tcu.node import BusTimeout, SampleBudget, TcuNode
+from firmware_sim.ecu_node import EcuNode
+
+_channels = itertools.count()
+#: SPEC §8.3: lockstep = the direct loop up to the DBC's quantisation (y 0.05 N m,
+#: u 0.1 mA, bench torque 0.01 N m).  Measured over 30 trials of every method:
+#: |dMAX| <= 0.04 N m on the converging laws, <= 0.87 % of MAX on the diverging
+#: ones (their updates amplify the quantisation); the bound leaves ~2x margin.
+ABS_NM, REL = 0.05, 0.02
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(None)
+
+
+@pytest.fixture(scope="module")
+def shared(cfg):
+    return shared_setup(cfg)
+
+
+class Rig:
+    def __init__(self, cfg, observer, realtime=False, bench=True, timeout_ticks=5, budget=SampleBudget()):
+        ch = f"bus-loop-{next(_channels)}"
+        self.buses = [FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)]
+        clock = MonotonicClock()
+        self.ecu = LocalEcu(EcuNode(self.buses[1], make_plant(cfg), clock, realtime=realtime,
+                                    send_bench_truth=bench, cmd_timeout_ticks=timeout_ticks)).start()
+        self.tcu = TcuNode(self.buses[0], clock, observer, Ts=cfg.trial.Ts, realtime=realtime,
+                           expect_bench_truth=bench, pump=self.ecu.pump, meas_timeout_ticks=timeout_ticks,
+                           budget=budget)
+        self.tcu.wait_for_ecu(2.0)
+
+    def close(self):
+        self.ecu.stop()
+        for b in self.buses:
+            b.shutdown()
+
+
+@pytest.fixture
+def rig_factory(cfg):
+    rigs = []
+
+    def make(observer, **kw):
+        rigs.append(Rig(cfg, observer, **kw))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def test_per_tick_observer_equals_the_whole_trial_run(cfg, shared, rig_factory):
+    ref, observer = shared
+    rig = rig_factory(observer)
+    u = build_method(cfg, "proposed", shared=shared).u0
+    bt = rig.tcu.run_trial(1, u)
+    # the same kernel over the same stored trial, in one call
+    np.testing.assert_array_equal(bt.x_hat, observer.run(bt.current, bt.torque_meas))
+    assert np.all(np.isfinite(bt.torque_true)) and bt.missing == 0
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_lockstep_learning_equals_the_direct_loop_up_to_quantisation(cfg, shared, rig_factory, method):
+    n = 30
+    s = build_method(cfg, method, shared=shared)
+    direct = run_learning_on(DirectTrials(make_plant(cfg), s.observer), s.law, s.reference.torque,
+                             s.reference.piston_position, s.u0, n)
+    rig = rig_factory(shared[1])
+    s = build_method(cfg, method, shared=shared)
+    bus = run_learning_on(BusTrials(rig.tcu), s.law, s.reference.torque, s.reference.piston_position, s.u0, n)
+    for key in ("max_error_nm", "rmse_nm"):
+        d, b = np.array(getattr(direct, key)), np.array(getattr(bus, key))
+        assert np.all(np.abs(b - d) <= ABS_NM + REL * d), (key, np.abs(b - d).max())
+    assert not np.array_equal(bus.max_error_nm, direct.max_error_nm)  # the frames really quantise
+
+
+def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
+    # timeouts of 50 ticks and no sample budget, not the shipped 5 and 4: two nodes sharing one
+    # interpreter on a loaded machine stall for milliseconds; the 5-tick reaction and the budget are
+    # tested on a manual clock (test_ecu_node.py) and in lockstep (test_bus_faults.py)
+    rig = rig_factory(shared[1], realtime=True, timeout_ticks=50, budget=SampleBudget(max_share=1.0))
+    s = build_method(cfg, "proposed", shared=shared)
+    source = BusTrials(rig.tcu)
+    res = run_learning_on(source, s.law, s.reference.torque, s.reference.piston_position, s.u0, 10)
+    timing = source.timing()
+    assert res.iterations == 10 and timing["trials"] == 10
+    j = timing["period_jitter_ms"]
+    assert 0.0 <= j["median"] <= j["p99"] <= j["max"]
+    assert timing["missing_samples"] == 0  # the virtual bus loses nothing, late or not
+    # what the TCU reports is the ECU's own count (a loaded machine makes misses, not lies)
+    # (Status_DeadlineMisses saturates at 255 per trial; discarded trials are not in the TCU's report)
+    per_trial = rig.ecu.node.counters.misses_per_trial
+    if not res.discarded:
+        assert timing["deadline_misses"] == sum(min(m, 255) for m in per_trial)
+    assert j["median"] < 0.5  # the typical tick keeps its period (max and p99 depend on the machine)
+
+
+def test_hil_mode_without_bench_truth(cfg, shared, rig_factory):
+    rig = rig_factory(shared[1], bench=False)
+    s = build_method(cfg, "proposed", shared=shared)
+    bt = rig.tcu.run_trial(1, s.u0)
+    assert np.all(np.isnan(bt.torque_true)) and np.all(np.isfinite(bt.torque_meas))
+    res = run_learning_on(BusTrials(rig.tcu), s.law, s.reference.torque, s.reference.piston_position, s.u0,
+                          2, metrics_from="measured")
+    assert res.metrics_from == "measured" and np.all(np.isfinite(res.max_error_nm))
+
+
+def test_tcu_gives_up_without_an_answer_in_one_line(shared):
+    bus = FastVirtualBus(channel=f"silent-{next(_channels)}")
+    try:
+        tcu = TcuNode(bus, MonotonicClock(), shared[1], Ts=1e-3, answer_timeout_s=0.2)
+        with pytest.raises(BusTimeout, match=r"no ECU_Status .* within 0.2 s"):
+            tcu.wait_for_ecu(0.2)
+        with pytest.raises(BusTimeout, match="start of trial 1"):
+            tcu.run_trial(1, np.zeros(10))
+    finally:
+        bus.shutdown()
+
+
+def test_fast_virtual_bus_interoperates_with_python_cans_virtual_bus():
+    ch = f"interop-{next(_channels)}"
+    fast, plain = FastVirtualBus(channel=ch), can.Bus(interface="virtual", channel=ch)
+    try:
+        msg = can.Message(arbitration_id=0x123, data=b"\x01\x02\x03", is_extended_id=False)
+        fast.send(msg)
+        got = plain.recv(timeout=1.0)
+        assert (got.arbitration_id, bytes(got.data), got.dlc, got.is_rx) == (0x123, b"\x01\x02\x03", 3, True)
+        msg.data[0] = 0xFF  # the receiver got a copy, not the sender's buffer
+        assert got.data[0] == 0x01
+        plain.send(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False))
+        assert fast.recv(timeout=1.0).arbitration_id == 0x7FF
+    finally:
+        fast.shutdown()
+        plain.shutdown()
