@@ -88,3 +88,45 @@ def test_seed_override_is_validated(tmp_path, capsys):
     rc = main(["simulate", "--seed", "-3", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and "seed" in err[0]
+
+
+def test_config_section_norm_optimal():
+    from ilc_core.laws.norm_optimal import NormOptimalLaw
+    from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, build_method, reference_of
+
+    cfg = load_config()
+    assert "norm-optimal" in METHODS and "norm-optimal" in DEFAULT_COMPARE
+    setup = build_method(cfg, "norm-optimal", shared=(reference_of(cfg), None))
+    inner = setup.law.law
+    assert isinstance(inner, NormOptimalLaw) and inner.substeps == cfg.observer.substeps
+    s = cfg.norm_optimal
+    prof = inner.beta_profile(100)
+    assert prof[0] == pytest.approx(s.beta0 * (s.beta_fill_hold / 100) ** s.beta_fill_decay)
+    assert prof[-1] == pytest.approx(s.beta0 * (s.beta_ramp_hold / 100) ** s.beta_ramp_decay)
+    assert setup.law.describe()["gains"]["w_u"] == s.w_u
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] w_u"):
+        cfg.with_values("norm_optimal", w_u=0.0)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] w_d"):
+        cfg.with_values("norm_optimal", w_d=-1.0)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta0"):
+        cfg.with_values("norm_optimal", beta0=3.0)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_min"):
+        cfg.with_values("norm_optimal", beta_min=1.5)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_fill_hold"):
+        cfg.with_values("norm_optimal", beta_fill_hold=1.5)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] error_cutoff_hz"):
+        cfg.with_values("norm_optimal", error_cutoff_hz=600.0)
+    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_split_s"):
+        cfg.with_values("norm_optimal", beta_split_s=0.5)
+    with pytest.raises(ConfigError, match=r"unknown key \[norm_optimal\] beta"):
+        cfg.with_values("norm_optimal", beta=0.5)
+
+
+def test_config_section_observer():
+    from ilc_core.observer.observer import ObserverSettings
+
+    cfg = load_config()
+    assert cfg.observer == ObserverSettings()
+    assert cfg.with_values("observer", substeps=2).observer.substeps == 2
+    with pytest.raises(ConfigError, match="observer"):
+        cfg.with_values("observer", q_spool=-1.0)

@@ -109,7 +109,7 @@ def test_learning_updates_match_golden(golden_tables):
 
 def test_script_reproduces_committed_files():
     files = _load_script().build()
-    committed = sorted(p.name for p in GOLDEN.iterdir())
+    committed = sorted(p.name for p in GOLDEN.iterdir() if p.suffix in (".txt", ".npy"))
     assert sorted(files) == committed
     for name, data in files.items():
         assert (GOLDEN / name).read_bytes() == data, f"tests/golden/{name} is stale: run scripts/gen_golden.py"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from clutch_model.params import NOMINAL
-from ilc_core.errors import ConfigError, ShapeError
+from ilc_core.errors import ConfigError, NonFiniteError, ShapeError
 from clutch_model.model import ClutchModel
 from clutch_model.nominal_sim import NominalPlant
 from ilc_core.laws.norm_optimal import (BetaSchedule, NormOptimalLaw, PhasedSchedule, difference_matrix,
@@ -149,7 +149,7 @@ def test_update_validates_inputs(trial):
         law.update_arrays(u, y, x_hat[:, :1])
     bad = y.copy()
     bad[7] = np.nan
-    with pytest.raises(ShapeError):
+    with pytest.raises(NonFiniteError):
         law.update_arrays(u, bad, x_hat)
     with pytest.raises(ConfigError):
         law.update_arrays(u, y, x_hat, beta=-0.1)
@@ -257,38 +257,6 @@ def test_module_stays_pure():
         text = (root / name).read_text()
         assert not re.search(r"^\s*(import|from)\s+(can|cantools|time|threading)\b", text, re.M), name
         assert not re.search(r"^\s*print\(", text, re.M), name
-
-
-def test_config_section_norm_optimal():
-    from clutch_ilc.config.loader import load_config
-    from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, build_method, reference_of
-
-    cfg = load_config()
-    assert "norm-optimal" in METHODS and "norm-optimal" in DEFAULT_COMPARE
-    setup = build_method(cfg, "norm-optimal", shared=(reference_of(cfg), None))
-    inner = setup.law.law
-    assert isinstance(inner, NormOptimalLaw) and inner.substeps == cfg.observer.substeps
-    s = cfg.norm_optimal
-    prof = inner.beta_profile(100)
-    assert prof[0] == pytest.approx(s.beta0 * (s.beta_fill_hold / 100) ** s.beta_fill_decay)
-    assert prof[-1] == pytest.approx(s.beta0 * (s.beta_ramp_hold / 100) ** s.beta_ramp_decay)
-    assert setup.law.describe()["gains"]["w_u"] == s.w_u
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] w_u"):
-        cfg.with_values("norm_optimal", w_u=0.0)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] w_d"):
-        cfg.with_values("norm_optimal", w_d=-1.0)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta0"):
-        cfg.with_values("norm_optimal", beta0=3.0)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_min"):
-        cfg.with_values("norm_optimal", beta_min=1.5)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_fill_hold"):
-        cfg.with_values("norm_optimal", beta_fill_hold=1.5)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] error_cutoff_hz"):
-        cfg.with_values("norm_optimal", error_cutoff_hz=600.0)
-    with pytest.raises(ConfigError, match=r"\[norm_optimal\] beta_split_s"):
-        cfg.with_values("norm_optimal", beta_split_s=0.5)
-    with pytest.raises(ConfigError, match=r"unknown key \[norm_optimal\] beta"):
-        cfg.with_values("norm_optimal", beta=0.5)
 
 
 def test_summary_and_table_carry_trial_efficiency():

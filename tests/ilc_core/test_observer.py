@@ -166,14 +166,6 @@ def test_refuses_bad_arguments():
         design_observer_gains(NOMINAL, REF, TS, 1.0, ObserverSettings(table_points=1))
 
 
-def test_config_section_observer():
-    cfg = load_config()
-    assert cfg.observer == ObserverSettings()
-    assert cfg.with_values("observer", substeps=2).observer.substeps == 2
-    with pytest.raises(ConfigError, match="observer"):
-        cfg.with_values("observer", q_spool=-1.0)
-
-
 def test_controller_modules_stay_pure():
     """ilc_core's observer and learning modules load no bus, no clock, no threads of their own."""
     import pathlib
