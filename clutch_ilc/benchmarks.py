@@ -67,10 +67,10 @@ def plant_tick_ns() -> dict:
     n, Ts = cfg.trial.n_ticks, cfg.trial.Ts
     current = fill_profile(np.arange(n) * Ts)
     result = {}
-    for kernel, trials, ticks in (("compiled", 20, n), ("oracle", 1, min(n, 200))):
+    for label, kernel, trials, ticks in (("compiled", "f64", 20, n), ("oracle", "oracle", 1, min(n, 200))):
         plant = BenchmarkPlant(cfg.nominal_params, cfg.plant, Ts=Ts, sigma_w=0.0,
                                truncate_sigmas=3.0, seed=0, kernel=kernel)
-        result[kernel] = float(np.median([_median_step_ns(plant, current[:ticks])
+        result[label] = float(np.median([_median_step_ns(plant, current[:ticks])
                                           for _ in range(trials)]))
     return result
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clutch_model.kernels import Kernel, parse_kernel
 from clutch_model.errors import ParameterError, ShapeError
 from clutch_model.model import ClutchModel
 from clutch_model.params import NOMINAL, SPOOL_TRAVEL, ClutchParams
@@ -46,8 +47,7 @@ class NominalPlant:
 
     def __init__(self, params: ClutchParams = NOMINAL, Ts: float = 1e-3, *, substeps: int = 10,
                  sigma_w: float = 0.0, seed: int = 0, kernel: str = "f64"):
-        if kernel not in ("f64", "oracle"):
-            raise ParameterError(f"nominal plant kernel must be 'f64' or 'oracle', got {kernel!r}")
+        kernel = parse_kernel(kernel, (Kernel.F64, Kernel.ORACLE), ParameterError, "nominal plant")
         if substeps < 1 or not Ts > 0:
             raise ParameterError(f"nominal plant needs substeps >= 1 and Ts > 0, got {substeps}, {Ts}")
         self.params, self.kernel = params, kernel

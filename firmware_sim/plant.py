@@ -3,7 +3,7 @@
 `BenchmarkPlant` validates inputs, owns the buffers and the noise generator,
 and dispatches to one of two engines chosen by `kernel`:
 
-- "compiled": `firmware_sim._plant.CompiledPlant`, the `noexcept nogil` kernel;
+- "f64": `firmware_sim._plant.CompiledPlant`, the `noexcept nogil` kernel;
 - "oracle": `firmware_sim.reference_plant.ReferencePlant`, plain NumPy.
 
 Time line of a trial: tick k covers [t_k, t_k + Ts), t_k = k Ts.  Every signal
@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from clutch_model.kernels import Kernel, parse_kernel
 from firmware_sim.errors import PlantConfigError, PlantInputError
 from clutch_model.params import ClutchParams
 
@@ -33,7 +34,7 @@ from firmware_sim import _plant
 from firmware_sim.reference_plant import ReferencePlant
 from firmware_sim.settings import PlantSettings, plant_params
 
-KERNELS = ("compiled", "oracle")
+KERNELS = (Kernel.F64, Kernel.ORACLE)
 
 
 class TickSample(NamedTuple):
@@ -121,7 +122,7 @@ class BenchmarkPlant:
         Truncation of the noise at +- this many sigma_w, > 0.
     seed : int
         Seed of the run's noise: trial i draws from `default_rng([seed, i])`.
-    kernel : "compiled" | "oracle"
+    kernel : "f64" | "oracle" (`clutch_model.kernels.Kernel`)
         Which engine integrates; both give the same result to ~1e-9.
     n_ticks : int
         Ticks per trial: how much noise `reset()` draws when not told
@@ -131,9 +132,8 @@ class BenchmarkPlant:
 
     def __init__(self, params: ClutchParams, settings: PlantSettings, *, Ts: float,
                  sigma_w: float, truncate_sigmas: float, seed: int,
-                 kernel: str = "compiled", n_ticks: int = 400):
-        if kernel not in KERNELS:
-            raise PlantConfigError(f"kernel = {kernel!r}: must be one of {', '.join(KERNELS)}")
+                 kernel: str = Kernel.F64, n_ticks: int = 400):
+        kernel = parse_kernel(kernel, KERNELS, PlantConfigError, "plant")
         for name, value, ok, rule in (
             ("Ts", Ts, lambda v: v > 0, "must be > 0"),
             ("sigma_w", sigma_w, lambda v: v >= 0, "must be >= 0"),
@@ -158,7 +158,7 @@ class BenchmarkPlant:
         self.kernel = kernel
         self.n_ticks = n_ticks
         self._rng = None
-        engine_cls = _plant.CompiledPlant if kernel == "compiled" else ReferencePlant
+        engine_cls = _plant.CompiledPlant if kernel is Kernel.F64 else ReferencePlant
         self._engine = engine_cls(self.params, settings, self.Ts)
         self._tick = 0
         self._noise = np.zeros(0)

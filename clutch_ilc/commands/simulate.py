@@ -43,8 +43,8 @@ def add_subparser(sub) -> None:
                    help="seed of the measurement noise, overrides [noise] seed")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration")
-    p.add_argument("--kernel", choices=("compiled", "oracle"), default="compiled",
-                   help="plant integrator: the compiled kernel (default) or the slow NumPy oracle")
+    p.add_argument("--kernel", choices=("f64", "oracle"), default="f64",
+                   help="plant integrator: the compiled float64 kernel (default) or the slow NumPy oracle")
     p.set_defaults(func=run)
 
 

@@ -5,12 +5,13 @@ onto its constructors lives here.
 """
 from __future__ import annotations
 
+from clutch_model.kernels import Kernel
 from firmware_sim.plant import BenchmarkPlant
 
 from clutch_ilc.config.loader import Config
 
 
-def make_plant(cfg: Config, *, kernel: str = "compiled") -> BenchmarkPlant:
+def make_plant(cfg: Config, *, kernel: str = Kernel.F64) -> BenchmarkPlant:
     """The benchmark plant of `cfg`: [nominal] with the [plant] mismatch,
     [noise] for the measurement, [trial] for Ts and the trial length."""
     noise = cfg.noise

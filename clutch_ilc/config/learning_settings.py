@@ -43,26 +43,6 @@ class ProposedSettings:
 
 
 @dataclass(frozen=True)
-class ConventionalSettings:
-    """Ahn et al. (paper §4.2.3): s2 = 1 / L_g L_f h(x_hat), |s2| <= s2_cap."""
-
-    s0: float = 0.0
-    s1: float = 0.0
-    s2_cap: float = 1e-4             # [mA/(N m/s^2)]
-    error_cutoff_hz: float = 50.0
-    update_cutoff_hz: float = 0.0    # 0: the literal law (no Q on the update)
-
-
-@dataclass(frozen=True)
-class PleadSettings:
-    """Bristow et al. P-type with lead: u+ = Q[u + L e(t + d)]."""
-
-    L: float = 0.1                   # [mA/(N m)]
-    lead_ticks: int = 20
-    cutoff_hz: float = 10.0          # Q on the update and on the error
-
-
-@dataclass(frozen=True)
 class NormOptimalSettings:
     """Norm-optimal ILC along the observer estimate (SPEC §6; docs/algorithms.md §3.5).
 

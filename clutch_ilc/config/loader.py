@@ -34,7 +34,8 @@ from clutch_model.params import ClutchParams
 from ilc_core.reference import ReferenceSettings
 from clutch_model.params import SPOOL_TRAVEL
 
-from clutch_ilc.config.learning_settings import (ConventionalSettings, LearningSettings, NormOptimalSettings, PleadSettings,
+from ilc_core.laws.ilc import ConventionalSettings, PleadSettings
+from clutch_ilc.config.learning_settings import (LearningSettings, NormOptimalSettings,
                                 ProposedSettings)
 
 Rule = Callable[[Any], "str | None"]  # returns an error text or None

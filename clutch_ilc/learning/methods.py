@@ -33,6 +33,22 @@ U_Q = 16
 DEFAULT_COMPARE = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
 
 
+def check_methods(names) -> tuple[str, ...]:
+    """`names` as a tuple if every one is a known method, else ConfigError naming the unknown ones
+    (the one check of method names: learn, compare and the campaign call it)."""
+    names = tuple(names)
+    unknown = [n for n in names if n not in METHODS]
+    if unknown or not names:
+        raise ConfigError(f"unknown method(s) {', '.join(map(repr, unknown)) or '(none given)'} "
+                          f"(known: {', '.join(METHODS)})")
+    return names
+
+
+def check_method(name: str) -> str:
+    """`name` if it is a known method, else ConfigError (see `check_methods`)."""
+    return check_methods((name,))[0]
+
+
 class ConfiguredLaw:
     """A law as configured for a run: optionally a zero-phase low-pass on the
     whole update, u_{i+1} = clip(Q[law(u_i)]) (Bristow et al. 2006, the
@@ -127,8 +143,7 @@ def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object
 def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
     """Law, observer, reference and initial input of one method; `shared` is
     the (reference, observer) pair of `shared_setup` when several methods run."""
-    if name not in METHODS:
-        raise ConfigError(f"unknown method {name!r} (known: {', '.join(METHODS)})")
+    check_method(name)
     P, Ts = cfg.nominal_params, cfg.trial.Ts
     ref, observer = shared if shared is not None else shared_setup(cfg, kernel=kernel)
     u0 = initial_input(cfg, ref)
@@ -149,8 +164,7 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         diagnose = _rho_diagnostic(cfg, gains)
     elif name == "conventional":
         s = cfg.conventional
-        inner = ilc.ConventionalLaw(P, ref, Ts, ilc.ConventionalSettings(s0=s.s0, s1=s.s1, s2_cap=s.s2_cap),
-                                    ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
+        inner = ilc.ConventionalLaw(P, ref, Ts, s, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
         law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
     elif name == "norm-optimal":
         # kernel "q" runs the float64 update: it has no fixed-point version (the observer does)
@@ -165,6 +179,6 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
         s = cfg.plead
-        inner = ilc.PleadLaw(ref, Ts, ilc.PleadSettings(L=s.L, lead=s.lead_ticks, cutoff_hz=s.cutoff_hz))
+        inner = ilc.PleadLaw(ref, Ts, s)
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)

@@ -36,13 +36,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import signal
 
+from clutch_model.kernels import Kernel, parse_kernel
 from ilc_core.errors import ConfigError, NonFiniteError, ShapeError
 from ilc_core.fixed import fixedpoint
 from clutch_model.model import ClutchModel
 from clutch_model.params import ClutchParams
 from ilc_core.reference import Reference
 
-KERNELS = ("f64", "q", "oracle")
+KERNELS = (Kernel.F64, Kernel.Q, Kernel.ORACLE)
 U_MIN, U_MAX = 0.0, 1200.0  # input limits [mA] (SPEC §6)
 #: filtfilt's default pad length for a second-order section: 3 * max(len(a), len(b))
 PADLEN = 9
@@ -95,23 +96,30 @@ class ProposedGains:
 
 @dataclass(frozen=True)
 class ConventionalSettings:
-    """Ahn et al. gains: s2(t) = 1 / L_g L_f h(x_hat(t)), capped at |s2| <= s2_cap.
+    """Ahn et al. (paper §4.2.3), the [conventional] config section:
+    u+ = u + s0 e + s1 e' + s2(t) e'', s2(t) = 1 / L_g L_f h(x_hat(t)) capped at s2_cap.
 
-    s0 [mA/(N m)], s1 [mA/(N m/s)] constant (0 by default); s2_cap [mA/(N m/s^2)].
+    s0 [mA/(N m)], s1 [mA/(N m/s)] constant (0 by default); s2_cap [mA/(N m/s^2)];
+    the errors Q-filtered at error_cutoff_hz [Hz] before differentiation; an
+    optional zero-phase Q on the whole update at update_cutoff_hz (0: the literal
+    law, none; applied by the learning run, `clutch_ilc.learning.methods`).
     """
 
     s0: float = 0.0
     s1: float = 0.0
     s2_cap: float = 1.0e-4
+    error_cutoff_hz: float = 50.0
+    update_cutoff_hz: float = 0.0
 
 
 @dataclass(frozen=True)
 class PleadSettings:
-    """u_{i+1}(t) = Q[u_i(t) + L e_i(t + d)]: L [mA/(N m)], lead d [ticks], Q cutoff [Hz]."""
+    """Bristow et al. P-type with lead, the [plead] config section:
+    u+ = Q[u + L e(t + d)], L [mA/(N m)], lead d = lead_ticks [ticks], Q (on the
+    update and on the error) at cutoff_hz [Hz]."""
 
-    # the settings of issue 4 (same defaults as the [plead] config section)
     L: float = 0.1
-    lead: int = 20
+    lead_ticks: int = 20
     cutoff_hz: float = 10.0
 
 
@@ -173,7 +181,7 @@ def conventional_oracle(model: ClutchModel, u, y, x_hat, y_ref, s0: float, s1: f
 def plead_update(u, y, y_ref0, settings: PleadSettings, Ts: float) -> np.ndarray:
     """Practitioners' baseline: Q[u + L e(t + d)], e = Q(y_d - y), tail padded with the last value."""
     e = qfilter_oracle(np.asarray(y_ref0, float) - np.asarray(y, float), settings.cutoff_hz, Ts)
-    d = int(settings.lead)
+    d = int(settings.lead_ticks)
     if d > 0:
         e = np.concatenate([e[d:], np.full(min(d, e.shape[0]), e[-1])])[: e.shape[0]]
     return np.clip(qfilter_oracle(np.asarray(u, float) + settings.L * e, settings.cutoff_hz, Ts), U_MIN, U_MAX)
@@ -188,8 +196,7 @@ class _LawBase:
     name = "law"
 
     def __init__(self, params: ClutchParams, reference: Reference, Ts: float, cutoff_hz: float, kernel: str):
-        if kernel not in KERNELS:
-            raise ConfigError(f"learning kernel must be one of {KERNELS}, got {kernel!r}")
+        kernel = parse_kernel(kernel, KERNELS, ConfigError, "learning")
         self.params, self.kernel, self.Ts = params, kernel, float(Ts)
         self.model = ClutchModel(params)
         self.n = int(reference.t.shape[0])
@@ -284,8 +291,9 @@ class ConventionalLaw(_LawBase):
         return out
 
     def describe(self) -> dict:
-        return {"name": self.name, "gains": asdict(self.settings), "q_cutoff_hz": self.cutoff_hz,
-                "kernel": self.kernel}
+        s = self.settings
+        return {"name": self.name, "gains": {"s0": s.s0, "s1": s.s1, "s2_cap": s.s2_cap},
+                "q_cutoff_hz": self.cutoff_hz, "kernel": self.kernel}
 
 
 class PleadLaw:
@@ -295,8 +303,8 @@ class PleadLaw:
 
     def __init__(self, reference: Reference, Ts: float, settings: PleadSettings = PleadSettings()):
         butter2(settings.cutoff_hz, Ts)  # validates the cutoff
-        if settings.lead < 0:
-            raise ConfigError(f"plead lead must be >= 0 ticks, got {settings.lead}")
+        if settings.lead_ticks < 0:
+            raise ConfigError(f"plead lead_ticks must be >= 0, got {settings.lead_ticks}")
         self.settings, self.Ts = settings, float(Ts)
         self.y_ref0 = np.asarray(reference.torque, dtype=float)
 
@@ -321,8 +329,7 @@ def qfilter(x: np.ndarray, cutoff_hz: float, Ts: float, *, kernel: str = "f64") 
         raise ShapeError(f"Q-filter input must be (N,) with N > {3 * PADLEN}, got {x.shape}")
     if kernel == "oracle":
         return qfilter_oracle(x, cutoff_hz, Ts)
-    if kernel != "f64":
-        raise ConfigError(f"qfilter kernel must be 'f64' or 'oracle', got {kernel!r}")
+    parse_kernel(kernel, (Kernel.F64, Kernel.ORACLE), ConfigError, "qfilter")
     from ilc_core.laws import _ilc
     b, a = butter2(cutoff_hz, Ts)
     zi = np.ascontiguousarray(signal.lfilter_zi(b, a), dtype=float)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
+from clutch_model.kernels import Kernel, parse_kernel
 from ilc_core.errors import ConfigError, NonFiniteError, ShapeError
 from ilc_core.fixed import fixedpoint
 from clutch_model.model import ClutchModel
@@ -35,7 +36,7 @@ from ilc_core.reference import Reference
 from clutch_model.params import SPOOL_TRAVEL
 from ilc_core.trajectory import desired_trajectory
 
-KERNELS = ("f64", "q", "oracle")
+KERNELS = (Kernel.F64, Kernel.Q, Kernel.ORACLE)
 
 
 @dataclass(frozen=True)
@@ -277,8 +278,7 @@ class Observer:
 
     def __init__(self, params: ClutchParams, gains: ObserverGains, Ts: float, *, kernel: str = "f64",
                  substeps: int | None = None, x_hat0=(0.0, 0.0)):
-        if kernel not in KERNELS:
-            raise ConfigError(f"observer kernel must be one of {KERNELS}, got {kernel!r}")
+        kernel = parse_kernel(kernel, KERNELS, ConfigError, "observer")
         if not Ts > 0:
             raise ConfigError(f"observer Ts must be > 0, got {Ts!r}")
         n = gains.substeps if substeps is None else int(substeps)

@@ -16,7 +16,7 @@ T = np.arange(N) * TS
 SIGNALS = ("torque_meas", "torque_true", "piston_pos", "chamber_pressure", "spool_pos")
 
 
-def make(kernel="compiled", sigma_w=1.0, seed=0, settings=PlantSettings(), truncate_sigmas=3.0):
+def make(kernel="f64", sigma_w=1.0, seed=0, settings=PlantSettings(), truncate_sigmas=3.0):
     return BenchmarkPlant(NOMINAL, settings, Ts=TS, sigma_w=sigma_w,
                           truncate_sigmas=truncate_sigmas, seed=seed, kernel=kernel)
 
@@ -32,7 +32,7 @@ def contact_tick(plant, rec) -> int:
 def fill_trials():
     """The same fill trial (fast fill, hold, ramp: reaches the pack) on both kernels."""
     u = fill_profile(T)
-    compiled, oracle = make("compiled", seed=5), make("oracle", seed=5)
+    compiled, oracle = make("f64", seed=5), make("oracle", seed=5)
     return compiled, compiled.run_trial(u), oracle.run_trial(u), u
 
 
@@ -51,7 +51,7 @@ def test_compiled_matches_oracle_over_a_whole_trial(fill_trials):
 
 def test_right_hand_sides_agree_on_every_branch():
     """Supply, exhaust, x_s = 0 (sign(0) = 0) and beyond the stop, in and out of contact."""
-    c, o = make("compiled")._engine, make("oracle")._engine
+    c, o = make("f64")._engine, make("oracle")._engine
     for x_p in (0.0, 1.0e-3, 1.5e-3, 1.6e-3):
         for x_s in (-0.6e-3, -2e-4, 0.0, 2e-4, 0.5e-3):
             X = np.array([x_p, x_s, 0.01, 1.5e5, 20.0])
@@ -74,7 +74,7 @@ def test_no_flow_force_at_centred_spool():
 
 def test_step_by_step_equals_run_trial(fill_trials):
     _, rec, _, u = fill_trials
-    plant = make("compiled", seed=5)
+    plant = make("f64", seed=5)
     samples = [plant.step(x) for x in u]
     for name in SIGNALS:
         np.testing.assert_array_equal(np.array([getattr(s, name) for s in samples]), getattr(rec, name))

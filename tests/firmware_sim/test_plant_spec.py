@@ -15,7 +15,7 @@ M_S, K_FF, TAU_FB, TAU_SENS, X_S_MAX = 5e-3, 0.10, 2e-3, 1 / (2 * math.pi * 200.
 
 
 def engines():
-    for kernel in ("compiled", "oracle"):
+    for kernel in ("f64", "oracle"):
         plant = BenchmarkPlant(NOMINAL, PlantSettings(), Ts=1e-3, sigma_w=0.0, truncate_sigmas=3.0,
                                seed=0, kernel=kernel)
         yield kernel, plant

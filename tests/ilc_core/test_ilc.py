@@ -114,14 +114,14 @@ def test_plead_lead_and_tail_padding():
     rng = np.random.default_rng(0)
     u = 200.0 + rng.standard_normal(400)
     y = REF.torque + rng.standard_normal(400)
-    s = PleadSettings(L=0.7, lead=5, cutoff_hz=40.0)
+    s = PleadSettings(L=0.7, lead_ticks=5, cutoff_hz=40.0)
     e = qfilter_oracle(REF.torque - y, 40.0, TS)
     e_lead = np.concatenate([e[5:], np.full(5, e[-1])])
     expected = np.clip(qfilter_oracle(u + 0.7 * e_lead, 40.0, TS), 0.0, 1200.0)
     np.testing.assert_allclose(plead_update(u, y, REF.torque, s, TS), expected, rtol=1e-13)
     law = PleadLaw(REF, TS, s)
     np.testing.assert_allclose(law.update_arrays(u, y), expected, rtol=1e-13)
-    no_lead = plead_update(u, y, REF.torque, PleadSettings(L=0.7, lead=0, cutoff_hz=40.0), TS)
+    no_lead = plead_update(u, y, REF.torque, PleadSettings(L=0.7, lead_ticks=0, cutoff_hz=40.0), TS)
     assert np.abs(no_lead - expected).max() > 1e-3
 
 
