@@ -37,5 +37,9 @@ cdef double squeeze_damping(const ClutchModel* m, double x1) noexcept nogil
 cdef double squeeze_damping_d1(const ClutchModel* m, double x1) noexcept nogil
 cdef void piston_flow(const ClutchModel* m, double x1, double x2, Flow* out) noexcept nogil
 cdef double spool_drift(const ClutchModel* m, double x2, double P_p) noexcept nogil
+# Piston velocity, chamber pressure and torque h(x1) without the partial
+# derivatives (the observer's per-tick values), sharing one exp and one erfc.
+cdef void flow_torque(const ClutchModel* m, double x1, double x2, double* v, double* P_p,
+                      double* tau) noexcept nogil
 
 cdef ClutchModel model_from_params(object params) except *

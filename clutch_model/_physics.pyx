@@ -170,6 +170,56 @@ cdef void piston_flow(const ClutchModel* m, double x1, double x2, Flow* out) noe
         out.dP_dx2 = c * dv2 / m.A_p
 
 
+cdef void flow_torque(const ClutchModel* m, double x1, double x2, double* v, double* P_p,
+                      double* tau) noexcept nogil:
+    """Piston velocity [m/s], chamber pressure [Pa] and torque h(x1) [N m].
+
+    The algebra of `piston_flow` and `torque` without the partial derivatives,
+    sharing one exp and one erfc between F_c, zbar, c_sq and h: the observer
+    calls it every sub-step, and these transcendental calls are its per-tick
+    cost (`clutch-ilc bench`, observer_step_ns).  The same stiff-drain guard as
+    `piston_flow`; tests/clutch_model/test_model.py checks both against each
+    other and the NumPy oracle, the stiff-drain regime included.
+    """
+    cdef double a = (m.x_pz0 - x1) / (m.N_c * SQRT_2 * m.sigma)
+    cdef double zeta = (m.x_pz0 - x1) / m.N_c
+    cdef double ea = exp(-a * a)
+    cdef double ec = erfc(fabs(a))
+    cdef double erfc_a, erfc_ma
+    if a >= 0.0:
+        erfc_a = ec
+        erfc_ma = 2.0 - ec
+    else:
+        erfc_a = 2.0 - ec
+        erfc_ma = ec
+    cdef double bracket = ea - SQRT_PI * a * erfc_a
+    if bracket < 0.0:
+        bracket = 0.0
+    cdef double F_c = m.K_F * bracket
+    cdef double zb = 0.5 * zeta * erfc_ma + m.sigma / SQRT_2PI * ea
+    cdef double F0 = m.F_s + m.k_rs * x1 + F_c
+    cdef double c = m.c_p + m.sq_factor * m.sq_coef / (zb * zb * zb)
+    cdef double ax = fabs(x2)
+    cdef double k = m.C_Q / m.A_p
+    cdef double alpha2 = k * k * ax * ax * ax
+    cdef double B = alpha2 * c / m.A_p
+    cdef double D, vel = 0.0
+    if x2 >= 0.0:
+        D = m.P_s - F0 / m.A_p
+    else:
+        D = F0 / m.A_p - m.P_t
+    if D > 0.0 and alpha2 > 0.0:
+        vel = 2.0 * alpha2 * D / (B + sqrt(B * B + 4.0 * alpha2 * D))
+        if x2 < 0.0:
+            vel = -vel
+    v[0] = vel
+    if x2 < 0.0 and -c * vel > 0.5 * F0:
+        P_p[0] = m.P_t + vel * vel / alpha2   # the stiff-drain guard of piston_flow
+    else:
+        P_p[0] = (F0 + c * vel) / m.A_p
+    tau[0] = m.R_eff * m.N_c * (m.mu_f * F_c + m.visc / zb)
+
+
 cdef double spool_drift(const ClutchModel* m, double x2, double P_p) noexcept nogil:
     """Drift of the massless spool, dx2/dt at u = 0 [m/s]."""
     return -(m.k_s * (x2 + m.x_s0) + m.A_s * P_p + m.K_mag * m.I_0) / m.c_s
@@ -243,3 +293,18 @@ def flow(params, x1, x2):
     shape = a1.shape
     names = ("v", "P_p", "dv_dx1", "dv_dx2", "dP_dx1", "dP_dx2")
     return {k: res[j].reshape(shape) for j, k in enumerate(names)}
+
+
+def flow_and_torque(params, x1, x2):
+    """`flow_torque` vectorised: dict of arrays v, P_p, tau (the observer's per-tick values)."""
+    cdef ClutchModel m = model_from_params(params)
+    a1, a2 = np.broadcast_arrays(np.asarray(x1, dtype=np.float64), np.asarray(x2, dtype=np.float64))
+    cdef double[::1] v1 = np.ascontiguousarray(a1).ravel()
+    cdef double[::1] v2 = np.ascontiguousarray(a2).ravel()
+    cdef Py_ssize_t n = v1.shape[0], i
+    res = np.empty((3, n), dtype=np.float64)
+    cdef double[:, ::1] r = res
+    with nogil:
+        for i in range(n):
+            flow_torque(&m, v1[i], v2[i], &r[0, i], &r[1, i], &r[2, i])
+    return {k: res[j].reshape(a1.shape) for j, k in enumerate(("v", "P_p", "tau"))}

@@ -4,60 +4,9 @@
 `ilc_core.observer.observer` is the Python layer (validation, gain design, dispatch)
 and holds the plain-Python oracle this kernel is tested against.
 """
-from libc.math cimport exp, erfc, fabs, sqrt
-
-from clutch_model._physics cimport ClutchModel, model_from_params
+from clutch_model._physics cimport ClutchModel, flow_torque, model_from_params
 
 import numpy as np
-
-cdef double SQRT_PI = 1.7724538509055160273
-cdef double SQRT_2 = 1.4142135623730950488
-cdef double SQRT_2PI = 2.5066282746310005024
-
-
-cdef inline void model_values(const ClutchModel* m, double x1, double x2, double* v, double* P_p,
-                              double* tau) noexcept nogil:
-    """Piston velocity [m/s], chamber pressure [Pa] and torque h(x1) [N m].
-
-    The same algebra as `_physics.piston_flow` and `_physics.torque` (SPEC §2)
-    without the partial derivatives, sharing one exp and one erfc between
-    F_c, zbar, c_sq and h: the per-tick cost of the observer is these calls.
-    """
-    cdef double a = (m.x_pz0 - x1) / (m.N_c * SQRT_2 * m.sigma)
-    cdef double zeta = (m.x_pz0 - x1) / m.N_c
-    cdef double ea = exp(-a * a)
-    cdef double ec = erfc(fabs(a))
-    cdef double erfc_a, erfc_ma
-    if a >= 0.0:
-        erfc_a = ec
-        erfc_ma = 2.0 - ec
-    else:
-        erfc_a = 2.0 - ec
-        erfc_ma = ec
-    cdef double bracket = ea - SQRT_PI * a * erfc_a
-    if bracket < 0.0:
-        bracket = 0.0
-    cdef double F_c = m.K_F * bracket
-    cdef double zb = 0.5 * zeta * erfc_ma + m.sigma / SQRT_2PI * ea
-    cdef double F0 = m.F_s + m.k_rs * x1 + F_c
-    cdef double c = m.c_p + m.sq_factor * m.sq_coef / (zb * zb * zb)
-    cdef double ax = fabs(x2)
-    cdef double k = m.C_Q / m.A_p
-    cdef double alpha2 = k * k * ax * ax * ax
-    cdef double B = alpha2 * c / m.A_p
-    cdef double D, vel = 0.0
-    if x2 >= 0.0:
-        D = m.P_s - F0 / m.A_p
-    else:
-        D = F0 / m.A_p - m.P_t
-    if D > 0.0 and alpha2 > 0.0:
-        vel = 2.0 * alpha2 * D / (B + sqrt(B * B + 4.0 * alpha2 * D))
-        if x2 < 0.0:
-            vel = -vel
-    v[0] = vel
-    P_p[0] = (F0 + c * vel) / m.A_p
-    tau[0] = m.R_eff * m.N_c * (m.mu_f * F_c + m.visc / zb)
-
 
 cdef void gain_lookup(const ObserverModel* om, double x1, double* k1, double* k2) noexcept nogil:
     # uniform grid, linear interpolation, clamped at both ends (§1.3)
@@ -85,7 +34,7 @@ cdef void observer_tick(const ObserverModel* om, double* x, double u, double y) 
     cdef double gu = m.g * u - (m.k_s * m.x_s0 + m.K_mag * m.I_0) / m.c_s
     cdef int i
     for i in range(om.substeps):
-        model_values(m, x1, x2, &f1, &P_p, &tau)
+        flow_torque(m, x1, x2, &f1, &P_p, &tau)
         # spool drift (SPEC §2), the constant part folded into gu
         f2 = -(m.k_s * x2 + m.A_s * P_p) / m.c_s
         gain_lookup(om, x1, &k1, &k2)

@@ -132,3 +132,26 @@ def test_torque_inverse_roundtrip_and_monotone():
     y = MODEL.torque(x)
     assert np.all(np.diff(y) > 0)
     np.testing.assert_allclose(MODEL.torque_inverse(y), x, atol=1e-12)
+
+
+def _stiff_drain(x1, x2, flow):
+    """Where the stiff-drain guard of the flow solution acts: x2 < 0 and -c v > F0 / 2."""
+    F0 = NOMINAL.F_s + _physics.eval1(NOMINAL, "contact_force", x1)
+    c = _physics.eval1(NOMINAL, "squeeze_damping", x1)
+    return (x2 < 0) & (-c * flow["v"] > 0.5 * F0)
+
+
+def test_observer_values_equal_the_flow_solution_and_torque_everywhere():
+    # one physics kernel: flow_torque (the observer's fused form) against
+    # piston_flow + torque, over the whole state range, the stiff drain included
+    x1, x2 = np.meshgrid(np.linspace(0.0, 1.7e-3, 341), np.linspace(-0.5e-3, 0.5e-3, 201))
+    full = _physics.flow(NOMINAL, x1, x2)
+    fused = _physics.flow_and_torque(NOMINAL, x1, x2)
+    stiff = _stiff_drain(x1, x2, full)
+    assert stiff.sum() > 100  # the grid does reach the regime the guard is for
+    np.testing.assert_allclose(fused["v"], full["v"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(fused["P_p"], full["P_p"], rtol=1e-12, atol=1e-6)
+    np.testing.assert_allclose(fused["tau"], _physics.eval1(NOMINAL, "torque", x1), rtol=1e-12)
+    # and in that regime both agree with the NumPy oracle's pressure
+    oracle = ClutchModel(NOMINAL).flow(x1[stiff], x2[stiff])
+    np.testing.assert_allclose(fused["P_p"][stiff], oracle["P_p"], rtol=1e-9)
