@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-stamp
 SOURCES := pyproject.toml setup.py $(shell find clutch_model ilc_core firmware_sim can_bridge clutch_ilc -name '*.pyx' -o -name '*.pxd' -o -name '*.[ch]' | grep -v '/build/')
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test bench install clean
+.PHONY: demo test test-fast bench install clean
 
 $(STAMP): $(SOURCES)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# the quick loop while developing: everything but the tests marked slow
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(VENV)/bin/clutch-ilc bench
