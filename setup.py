@@ -1,7 +1,11 @@
 """Build the compiled kernels (Cython).  Metadata lives in pyproject.toml.
 
 Every extension is compiled with the same flags; the kernels are pure C
-(`noexcept nogil`), so no numpy headers are needed.
+(`noexcept nogil`), so no numpy headers are needed.  The kernels the target
+runs are C99 in ilc_core/csrc/: an extension lists the .c files it calls
+(`C_SOURCES`), so the host package compiles the target's own source.
+`-ffp-contract=off`: no fused multiply-add, so float32 kernels round on the
+host as on the Cortex-M4F.
 """
 from Cython.Build import cythonize
 from setuptools import Extension, setup
@@ -17,11 +21,18 @@ EXTENSIONS = [
     "firmware_sim._plant",
 ]
 
+CSRC = "ilc_core/csrc"
+C_SOURCES = {
+    "ilc_core.fixed._fixed": ["q_fixed.c"],
+    "ilc_core.fixed._fixed_kernels": ["q_fixed.c", "q_kernels.c"],
+}
+
 ext_modules = [
     Extension(
         name,
-        [name.replace(".", "/") + ".pyx"],
-        extra_compile_args=["-O3"],
+        [name.replace(".", "/") + ".pyx"] + [f"{CSRC}/{c}" for c in C_SOURCES.get(name, [])],
+        include_dirs=[CSRC],
+        extra_compile_args=["-O3", "-ffp-contract=off"],
         libraries=["m"],
     )
     for name in EXTENSIONS

@@ -1,6 +1,6 @@
 # cython: language_level=3
-"""Fixed-point primitives (see `_fixed.pxd` for the semantics) and their
-Python-callable wrappers.
+"""Python-callable wrappers of the fixed-point primitives, which are C99 in
+ilc_core/csrc/q_fixed.h/.c (the target's source, declared in `_fixed.pxd`).
 
 The wrappers exist for tests, golden vectors and table generation: they take
 Python ints, check the domain of the kernel (shift counts, table shapes) and
@@ -16,68 +16,6 @@ I32_MAX = 2**31 - 1
 I32_MIN = -2**31
 
 
-cdef int32_t lut1(const int32_t* table, Py_ssize_t n, int32_t x, int32_t x0,
-                  int s) noexcept nogil:
-    """Linear interpolation on a uniform grid; n >= 1, 0 <= s <= 30.
-
-    Node k at x0 + k 2^s; y = t[i] + round((t[i+1] - t[i]) f / 2^s) with
-    i = (x - x0) >> s, f = (x - x0) mod 2^s.  The difference is taken in
-    int64 (t[i+1] - t[i] can span 2^32), the result lies between the two
-    nodes, so it cannot overflow.
-    """
-    cdef int64_t u = <int64_t>x - x0
-    cdef int64_t i, f
-    if u <= 0:
-        return table[0]
-    i = u >> s
-    if i >= n - 1:
-        return table[n - 1]
-    f = u - (i << s)
-    return <int32_t>(table[i] + rshift_round((<int64_t>table[i + 1] - table[i]) * f, s))
-
-
-cdef int32_t lut2(const int32_t* table, Py_ssize_t n1, Py_ssize_t n2,
-                  int32_t x1, int32_t x1_0, int s1,
-                  int32_t x2, int32_t x2_0, int s2) noexcept nogil:
-    """Bilinear interpolation on a uniform (n1, n2) grid, row-major (x1 = row).
-
-    One rounding only: acc = sum t_jk w_jk with integer weights
-    w = (2^s1 - f1 | f1)(2^s2 - f2 | f2), result round(acc / 2^(s1+s2)).
-    Requires s1 + s2 <= 31 so |acc| <= 2^62.  Each axis is clamped to its
-    end nodes separately (outside the grid the map is constant along the
-    clamped axis, still interpolated along the other).
-    """
-    cdef int64_t u1 = <int64_t>x1 - x1_0, u2 = <int64_t>x2 - x2_0
-    cdef int64_t i1, i2, j2, f1, f2, g1, g2, acc
-    cdef int64_t S1 = (<int64_t>1) << s1, S2 = (<int64_t>1) << s2
-    cdef const int32_t* r0
-    cdef const int32_t* r1
-    if u1 <= 0:
-        i1 = 0; f1 = 0
-    else:
-        i1 = u1 >> s1
-        f1 = u1 - (i1 << s1)
-        if i1 >= n1 - 1:
-            i1 = n1 - 1; f1 = 0
-    if u2 <= 0:
-        i2 = 0; f2 = 0
-    else:
-        i2 = u2 >> s2
-        f2 = u2 - (i2 << s2)
-        if i2 >= n2 - 1:
-            i2 = n2 - 1; f2 = 0
-    # at a clamped (or exact-node) axis the far neighbour has weight 0;
-    # point it at the same row/column so nothing is read past the table
-    r0 = table + i1 * n2
-    r1 = r0 + n2 if f1 != 0 else r0
-    g1 = S1 - f1
-    g2 = S2 - f2
-    j2 = i2 + 1 if f2 != 0 else i2
-    acc = (<int64_t>r0[i2] * g1 * g2 + <int64_t>r0[j2] * g1 * f2
-           + <int64_t>r1[i2] * f1 * g2 + <int64_t>r1[j2] * f1 * f2)
-    return <int32_t>rshift_round(acc, s1 + s2)
-
-
 # ---------------------------------------------------------------------------
 # Python wrappers: domain checks here, never in the kernels.
 
@@ -88,62 +26,62 @@ cdef inline void _shift_range(int s, int lo, int hi) except *:
 
 def py_sat32(x):
     """Saturate a Python int (within int64) to int32."""
-    return sat32(<int64_t>x)
+    return q_sat32(<int64_t>x)
 
 def py_sat64_add(a, b):
-    return sat64_add(<int64_t>a, <int64_t>b)
+    return q_sat64_add(<int64_t>a, <int64_t>b)
 
 def py_add_sat(int32_t a, int32_t b):
-    return add_sat(a, b)
+    return q_add_sat(a, b)
 
 def py_sub_sat(int32_t a, int32_t b):
-    return sub_sat(a, b)
+    return q_sub_sat(a, b)
 
 def py_neg_sat(int32_t a):
-    return neg_sat(a)
+    return q_neg_sat(a)
 
 def py_abs_sat(int32_t a):
-    return abs_sat(a)
+    return q_abs_sat(a)
 
 def py_rshift_round(x, int s):
     """round(x / 2^s) half up, x an int64; 0 <= s <= 63."""
     _shift_range(s, 0, 63)
-    return rshift_round(<int64_t>x, s)
+    return q_rshift_round(<int64_t>x, s)
 
 def py_rshift_round32(x, int s):
     _shift_range(s, 0, 63)
-    return rshift_round32(<int64_t>x, s)
+    return q_rshift_round32(<int64_t>x, s)
 
 def py_lshift_sat(int32_t a, int s):
     _shift_range(s, 0, 31)
-    return lshift_sat(a, s)
+    return q_lshift_sat(a, s)
 
 def py_mul_q(int32_t a, int32_t b, int s):
     _shift_range(s, 0, 62)
-    return mul_q(a, b, s)
+    return q_mul_q(a, b, s)
 
 def py_div_round64(n, d):
     if abs(n) > (1 << 62) or abs(d) >= (1 << 32):
         raise ValueError("div_round64 needs |n| <= 2^62 and |d| < 2^32")
-    return div_round64(<int64_t>n, <int64_t>d)
+    return q_div_round64(<int64_t>n, <int64_t>d)
 
 def py_div_q(int32_t a, int32_t b, int s):
     _shift_range(s, 0, 31)
-    return div_q(a, b, s)
+    return q_div_q(a, b, s)
 
 def py_isqrt64(n):
     if n < 0 or n >= (1 << 64):
         raise ValueError("isqrt64 needs 0 <= n < 2^64")
-    return isqrt64(<uint64_t>n)
+    return q_isqrt64(<uint64_t>n)
 
 def py_isqrt64_round(n):
     if n < 0 or n >= (1 << 64):
         raise ValueError("isqrt64_round needs 0 <= n < 2^64")
-    return isqrt64_round(<uint64_t>n)
+    return q_isqrt64_round(<uint64_t>n)
 
 def py_sqrt_q(int32_t a, int f):
     _shift_range(f, 0, 31)
-    return sqrt_q(a, f)
+    return q_sqrt_q(a, f)
 
 
 def _as_table(table, int ndim):
@@ -166,7 +104,7 @@ def py_lut1(table, x, int32_t x0, int s):
     cdef Py_ssize_t k, n = t.shape[0]
     with nogil:
         for k in range(xv.shape[0]):
-            ov[k] = lut1(&t[0], n, xv[k], x0, s)
+            ov[k] = q_lut1(&t[0], n, xv[k], x0, s)
     return out.reshape(xa.shape) if xa.ndim else int(out[0])
 
 
@@ -188,5 +126,5 @@ def py_lut2(table, x1, x2, int32_t x1_0, int s1, int32_t x2_0, int s2):
     cdef Py_ssize_t k, n1 = t.shape[0], n2 = t.shape[1]
     with nogil:
         for k in range(v1.shape[0]):
-            ov[k] = lut2(&t[0, 0], n1, n2, v1[k], x1_0, s1, v2[k], x2_0, s2)
+            ov[k] = q_lut2(&t[0, 0], n1, n2, v1[k], x1_0, s1, v2[k], x2_0, s2)
     return out.reshape(a1.shape) if a1.ndim else int(out[0])
