@@ -35,3 +35,16 @@ clean:
 	rm -rf build *.egg-info $(VENV)
 	find clutch_model ilc_core firmware_sim -name '*.so' -delete
 	find clutch_model ilc_core firmware_sim -name '*.pyx' | sed 's/\.pyx$$/.c/' | xargs rm -f
+
+# The Cortex-M4F toolchain of tests/target (issue 15, SPEC §10): installed when
+# missing and we may (root, apt-get); otherwise the target tests skip with one
+# line (in CI, CI=true, they fail instead).
+TARGET_PKGS := gcc-arm-none-eabi qemu-system-arm
+.PHONY: target-toolchain
+target-toolchain:
+	@if ! command -v arm-none-eabi-gcc >/dev/null 2>&1 || ! command -v qemu-system-arm >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(TARGET_PKGS); \
+	  else echo "target tests will skip: install the toolchain with: sudo apt-get install $(TARGET_PKGS)"; fi; \
+	fi
+test: target-toolchain

@@ -1,0 +1,135 @@
+"""Three builds, one answer (issue 15): the C kernels of ilc_core/csrc run
+as a standalone host program (gcc -std=c99 -pedantic -Werror, and once under
+AddressSanitizer + UBSan) and as a freestanding Cortex-M4F ELF under QEMU
+(mps2-an386, semihosting) at -O0, -O2 and -Os; each reproduces the committed
+golden vectors of tests/golden/ bit for bit (the runner compares every value
+and exits non-zero on the first mismatch).  The fixed-point object is checked
+for floating point: no FPU instruction, no __aeabi_f*/__aeabi_d* call.
+
+The toolchain (gcc-arm-none-eabi, qemu-system-arm) is installed by
+`make test` when it can; in CI (CI=true) a missing toolchain fails these
+tests, elsewhere they skip with one line saying how to install it.
+"""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+
+import pytest
+
+from clutch_ilc import bench_target as bt
+
+RUNNER_SOURCES = [bt.RUNNERS / "golden_runner.c"] + [bt.CSRC / s for s in bt.FIXED_SOURCES]
+INCLUDES = [bt.CSRC, bt.RUNNERS]
+
+
+@pytest.fixture(scope="session")
+def toolchain():
+    missing = bt.missing_tools()
+    if missing:
+        msg = f"{bt.INSTALL_HINT} (missing: {', '.join(missing)})"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+@pytest.fixture(scope="session")
+def vectors(toolchain, tmp_path_factory):
+    """The golden vectors as a C header (build/target/vectors/golden_vectors.h)."""
+    from tests.target import gen_vectors
+
+    text = gen_vectors.header()
+    d = bt.CACHE / "vectors" / bt._digest([], [text])
+    d.mkdir(parents=True, exist_ok=True)
+    if not (d / "golden_vectors.h").exists():
+        (d / "golden_vectors.h").write_text(text)
+    return d
+
+
+def _expect_pass(res: subprocess.CompletedProcess, where: str):
+    out = res.stdout
+    assert res.returncode == 0, f"{where}: exit {res.returncode}\n{out}\n{res.stderr}"
+    groups = re.findall(r"^ok (\w+) (\d+)$", out, re.M)
+    assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional"], out
+    m = re.search(r"^golden: PASS (\d+)$", out, re.M)
+    assert m and int(m.group(1)) == sum(int(n) for _, n in groups) > 6000, out
+
+
+def _host_runner(vectors, extra=(), name="golden_host"):
+    return bt.build(name, "gcc", RUNNER_SOURCES + [bt.RUNNERS / "runner_io_host.c"], [vectors, *INCLUDES],
+                    bt.WARN + ("-O2",) + tuple(extra))
+
+
+def test_host_runner_matches_golden(vectors):
+    exe = _host_runner(vectors)
+    _expect_pass(subprocess.run([str(exe)], capture_output=True, text=True, timeout=60), "host -O2")
+
+
+def test_host_runner_clean_under_sanitizers(vectors):
+    exe = _host_runner(vectors, ("-O1", "-g") + bt.SANITIZE, name="golden_host_asan")
+    res = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
+                              "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"})
+    _expect_pass(res, "host asan+ubsan")
+    assert "runtime error" not in res.stderr and "AddressSanitizer" not in res.stderr
+
+
+@pytest.mark.parametrize("opt", bt.OPT_LEVELS)
+def test_cortex_m4f_matches_golden(vectors, opt):
+    elf = bt.arm_elf(f"golden{opt}.elf", RUNNER_SOURCES + [bt.BOARD / "runner_io_semihost.c"],
+                     [vectors, *INCLUDES], opt)
+    _expect_pass(bt.run_qemu(elf), f"cortex-m4f {opt}")
+
+
+def test_a_wrong_vector_fails_on_host_and_target(vectors, tmp_path):
+    """The runner's comparison (and QEMU's exit status) can fail: one golden
+    observer state off by one LSB gives a mismatch line and exit status 1."""
+    text = (vectors / "golden_vectors.h").read_text()
+    head, rest = text.split("GV_OBS_IO[", 1)
+    size, body = rest.split("] = {", 1)
+    first, tail = body.split(",", 1)
+    vals = tail.split(",", 2)              # u, y of tick 0 are first/vals[0]; vals[1] = x1 of tick 0
+    bad = f"{head}GV_OBS_IO[{size}] = {{{first},{vals[0]},{int(vals[1]) + 1},{vals[2]}"
+    (tmp_path / "golden_vectors.h").write_text(bad)
+    exe = _host_runner(tmp_path, name="golden_host_bad")
+    res = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1 and "MISMATCH observer.x1 [0]" in res.stdout and "FAIL observer" in res.stdout
+    elf = bt.arm_elf("golden_bad.elf", RUNNER_SOURCES + [bt.BOARD / "runner_io_semihost.c"],
+                     [tmp_path, *INCLUDES], "-O2")
+    res = bt.run_qemu(elf)
+    assert res.returncode == 1 and "golden: FAIL 1" in res.stdout
+
+
+@pytest.mark.parametrize("opt", bt.OPT_LEVELS)
+def test_fixed_point_object_has_no_floating_point(toolchain, opt):
+    """Every fixed-point kernel compiled for the Cortex-M4F: no VFP instruction
+    (all of them are mnemonics starting with 'v'), no soft-float helper, and
+    nothing undefined but libgcc's 64-bit division and memcpy/memset."""
+    for src in bt.FIXED_SOURCES:
+        obj = bt.build(src.replace(".c", f"{opt}.o"), "arm-none-eabi-gcc", [bt.CSRC / src], [bt.CSRC],
+                       bt.ARM_FLAGS + (opt, "-c"))
+        dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True,
+                             check=True).stdout
+        insns = re.findall(r"^\s+[0-9a-f]+:\s+(?:[0-9a-f]{4}\s?){1,2}\s+(\S+)", dis, re.M)
+        assert len(insns) > 50, dis[:500]
+        fp = sorted({i for i in insns if i.startswith("v")})
+        assert fp == [], f"{src} {opt}: FPU instructions {fp}"
+        undef = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True,
+                               check=True).stdout.split()
+        undef = {u for u in undef if u != "U"}
+        assert not [u for u in undef if re.match(r"__aeabi_[fd]", u)], f"{src} {opt}: soft-float calls {undef}"
+        assert undef <= {"__aeabi_ldivmod", "__aeabi_uldivmod", "memcpy", "memset", "q_lut1", "q_lut2"}, \
+            f"{src} {opt}: unexpected external symbols {undef}"
+
+
+def test_the_floating_point_check_sees_fpu_code(toolchain, tmp_path):
+    """The check above is not vacuous: a float multiply compiled the same way
+    shows up as a VFP instruction."""
+    src = tmp_path / "f.c"
+    src.write_text("float scale(float a, float b) { return a * b; }\n")
+    obj = tmp_path / "f.o"
+    subprocess.run(["arm-none-eabi-gcc", *bt.ARM_FLAGS, "-O2", "-c", str(src), "-o", str(obj)], check=True)
+    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True,
+                         check=True).stdout
+    assert re.search(r"^\s+[0-9a-f]+:\s+(?:[0-9a-f]{4}\s?){1,2}\s+vmul\.f32", dis, re.M)
