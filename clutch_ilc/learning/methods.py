@@ -179,6 +179,6 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
         s = cfg.plead
-        inner = ilc.PleadLaw(ref, Ts, s)
+        inner = ilc.PleadLaw(ref, Ts, s, kernel=kernel)
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     return MethodSetup(name=name, law=law, observer=observer, reference=ref, u0=u0, diagnose=diagnose)

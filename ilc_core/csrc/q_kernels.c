@@ -285,3 +285,18 @@ void q_conventional(const QModel *m, ptrdiff_t n, const int32_t *u, const int32_
         out[k] = clip32((int64_t)u[k] + du, u_min, u_max);
     }
 }
+
+void q_plead(ptrdiff_t n, const int32_t *u, const int32_t *y, const int32_t *y_ref, int32_t L,
+             int L_sh, ptrdiff_t lead, const int32_t *coef, int32_t u_min, int32_t u_max,
+             int32_t *work, int32_t *sig, int32_t *out)
+{
+    ptrdiff_t k, j;
+    for (k = 0; k < n; k++) sig[k] = q_sub_sat(y_ref[k], y[k]);
+    q_filtfilt(sig, n, coef, work, sig);
+    for (k = 0; k < n; k++) {
+        j = k + lead < n ? k + lead : n - 1;
+        out[k] = q_sat32((int64_t)u[k] + term(L, sig[j], L_sh));
+    }
+    q_filtfilt(out, n, coef, work, out);
+    for (k = 0; k < n; k++) out[k] = clip32(out[k], u_min, u_max);
+}

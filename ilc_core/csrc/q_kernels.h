@@ -133,6 +133,16 @@ void q_conventional(const QModel *m, ptrdiff_t n, const int32_t *u, const int32_
                     const QDeriv *dc, int32_t u_min, int32_t u_max, int32_t *work,
                     int32_t *sig, int32_t *out);
 
+/** Practitioners' baseline, P-type with phase lead (docs/algorithms.md 3.3):
+ *  e = Q(y_d - y) (Q20 N m), u_{i+1} = clip(Q(u + L e(t + lead)), u_min, u_max)
+ *  with the tail padded by the last value.  u, out Q16 mA; y, y_ref (n,) Q20
+ *  N m; L a mantissa, L_sh the shift that brings L e to Q16 mA; 0 <= lead;
+ *  sig (n,) scratch (receives e), work (n + 2 Q_PAD); n > Q_PAD.  out may
+ *  not alias u. */
+void q_plead(ptrdiff_t n, const int32_t *u, const int32_t *y, const int32_t *y_ref, int32_t L,
+             int L_sh, ptrdiff_t lead, const int32_t *coef, int32_t u_min, int32_t u_max,
+             int32_t *work, int32_t *sig, int32_t *out);
+
 #ifdef __cplusplus
 }
 #endif

@@ -75,3 +75,6 @@ cdef extern from "q_kernels.h" nogil:
                         int32_t s1, int s1_sh, int32_t s2_cap, int q_s2, const int32_t* coef,
                         const QDeriv* dc, int32_t u_min, int32_t u_max, int32_t* work,
                         int32_t* sig, int32_t* out)
+    void q_plead(Py_ssize_t n, const int32_t* u, const int32_t* y, const int32_t* y_ref, int32_t L,
+                 int L_sh, Py_ssize_t lead, const int32_t* coef, int32_t u_min, int32_t u_max,
+                 int32_t* work, int32_t* sig, int32_t* out)

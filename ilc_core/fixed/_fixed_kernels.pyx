@@ -104,6 +104,15 @@ def derivs(const int32_t[::1] s, deriv, int q_in, int q_d1, int q_d2, int32_t[::
         q_derivs(&s[0], s.shape[0], &dc, q_in, q_d1, q_d2, &d1[0], &d2[0])
 
 
+def plead(const int32_t[::1] u, const int32_t[::1] y, const int32_t[::1] y_ref, int32_t L, int L_sh,
+          Py_ssize_t lead, const int32_t[::1] coef, int32_t u_min, int32_t u_max, int32_t[::1] work,
+          int32_t[::1] sig, int32_t[::1] out):
+    """P-type with lead; u, y, y_ref, sig, out (N,), work (N + 18,); out must not alias u."""
+    with nogil:
+        q_plead(u.shape[0], &u[0], &y[0], &y_ref[0], L, L_sh, lead, &coef[0], u_min, u_max, &work[0],
+                &sig[0], &out[0])
+
+
 def py_shift_sat32(x, int sh):
     return q_shift_sat32(<int64_t>x, sh)
 

@@ -254,3 +254,12 @@ def q_filtfilt(x, coef) -> list[int]:
     fwd = run(ext)
     bwd = run(fwd[::-1])[::-1]
     return bwd[pad:pad + n]
+
+
+def q_plead(u, y, y_ref, L: int, L_sh: int, lead: int, coef, u_min: int, u_max: int) -> list[int]:
+    """P-type with lead (docs/algorithms.md §3.3) in exact integers: u Q16,
+    y and y_ref Q20, L a mantissa with the shift L_sh to Q16 mA."""
+    n = len(u)
+    e = q_filtfilt([sat32(int(a) - int(b)) for a, b in zip(y_ref, y)], coef)
+    v = [sat32(int(u[k]) + shift_sat32(L * e[min(k + lead, n - 1)], L_sh)) for k in range(n)]
+    return [min(max(w, u_min), u_max) for w in q_filtfilt(v, coef)]

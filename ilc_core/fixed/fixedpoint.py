@@ -285,3 +285,25 @@ def conventional_update(params: ClutchParams, u, y, x_hat, y_ref, s0: float, s1:
     if return_s2:
         return res, to_physical(sig[3], q_s2)
     return res
+
+
+def plead_update(u, y, y_ref0, L: float, lead: int, cutoff_hz: float, Ts: float) -> np.ndarray:
+    """P-type with phase lead in fixed point (docs/algorithms.md §3.3):
+    Q[u + L e(t + lead)], e = Q(y_d - y); returns u_{i+1} (N,) [mA], clipped.
+
+    u Q16 mA, y and y_d Q20 N m, L [mA/(N m)] a block-exponent constant."""
+    u = _vec(u, name="u")
+    n = u.shape[0]
+    if n <= 3 * PADLEN:
+        raise ShapeError(f"a trial needs more than {3 * PADLEN} ticks, got {n}")
+    y = _vec(y, n, name="y")
+    y_ref0 = _vec(y_ref0, n, name="y_ref0")
+    lead = int(lead)
+    if lead < 0:
+        raise ConfigError(f"plead lead must be >= 0 ticks, got {lead}")
+    Lm, Lq = coefficient(float(L))
+    work, sig, out = _buffers(n)
+    _k.plead(quantize(u, "u"), quantize(y, Y_LEARN_Q), quantize(y_ref0, Y_LEARN_Q), Lm,
+             Lq + Y_LEARN_Q - FORMATS["u"].q, lead, qfilter_coefficients(cutoff_hz, Ts),
+             int(quantize(U_MIN, "u")), int(quantize(U_MAX, "u")), work, sig[0], out)
+    return to_physical(out, "u")

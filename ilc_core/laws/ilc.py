@@ -24,7 +24,7 @@ Laws:
 
 * proposed (paper eq. 6), `ProposedLaw`;
 * conventional (paper §4.2.3, Ahn et al.), `ConventionalLaw`;
-* practitioners' baseline `PleadLaw` (Bristow et al.): float64 / oracle only.
+* practitioners' baseline `PleadLaw` (Bristow et al.): float64, oracle and fixed point.
 
 Kernels: kernel="f64" (compiled, `_ilc.pyx`), "oracle" (NumPy/SciPy, this
 module), "q" (fixed point, `ilc_core.fixed.fixedpoint`).
@@ -297,15 +297,20 @@ class ConventionalLaw(_LawBase):
 
 
 class PleadLaw:
-    """Model-free baseline (float64 only): u_{i+1} = Q[u_i + L e_i(t + d)]."""
+    """Model-free baseline: u_{i+1} = Q[u_i + L e_i(t + d)].
+
+    kernel "f64" and "oracle" run the NumPy/SciPy update (`plead_update`),
+    "q" the fixed-point C kernel the target runs (`fixedpoint.plead_update`)."""
 
     name = "plead"
 
-    def __init__(self, reference: Reference, Ts: float, settings: PleadSettings = PleadSettings()):
+    def __init__(self, reference: Reference, Ts: float, settings: PleadSettings = PleadSettings(), *,
+                 kernel: str = "f64"):
         butter2(settings.cutoff_hz, Ts)  # validates the cutoff
         if settings.lead_ticks < 0:
             raise ConfigError(f"plead lead_ticks must be >= 0, got {settings.lead_ticks}")
         self.settings, self.Ts = settings, float(Ts)
+        self.kernel = parse_kernel(kernel, KERNELS, ConfigError, "learning")
         self.y_ref0 = np.asarray(reference.torque, dtype=float)
 
     def update(self, trial) -> np.ndarray:
@@ -316,10 +321,13 @@ class PleadLaw:
         y = np.asarray(y, dtype=float)
         if u.shape != self.y_ref0.shape or y.shape != self.y_ref0.shape:
             raise ShapeError(f"u and y must have shape {self.y_ref0.shape}, got {u.shape}, {y.shape}")
+        if self.kernel == "q":
+            s = self.settings
+            return fixedpoint.plead_update(u, y, self.y_ref0, s.L, s.lead_ticks, s.cutoff_hz, self.Ts)
         return plead_update(u, y, self.y_ref0, self.settings, self.Ts)
 
     def describe(self) -> dict:
-        return {"name": self.name, "gains": asdict(self.settings)}
+        return {"name": self.name, "gains": asdict(self.settings), "kernel": self.kernel}
 
 
 def qfilter(x: np.ndarray, cutoff_hz: float, Ts: float, *, kernel: str = "f64") -> np.ndarray:

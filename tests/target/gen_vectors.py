@@ -22,6 +22,12 @@ OPS = ("sat32", "add_sat", "sub_sat", "mul_q", "div_q", "lshift_sat", "rshift_ro
        "div_round64", "isqrt64")
 
 
+#: plead's gain for the runner: L = 0.1 mA/(N m) as mantissa 0.1 2^33 and the
+#: shift 33 + 20 - 16 to Q16 mA, lead 20 ticks (the [plead] defaults)
+PLEAD_L = (858993459, 37)
+PLEAD_LEAD = 20
+
+
 def _u64(v: int) -> str:
     return f"{v & (2**64 - 1)}u"
 
@@ -96,6 +102,15 @@ def header() -> str:
     out.append(_array("int32_t", "GV_ILC_XHAT", np.ascontiguousarray(inp[2:4].T)))
     out.append(_array("int32_t", "GV_ILC_G", gains))
     out.append(_array("int32_t", "GV_ILC_OUT", want))
+    # plead has no committed golden file: its expected output is the exact-integer
+    # oracle's (ilc_core.fixed.fixed_reference.q_plead), never the C kernel's
+    from ilc_core.fixed import fixed_reference as ref
+    coef = [int(v) for v in c["coef"].split(",")]
+    out.append(f"#define GV_PLEAD_L {PLEAD_L[0]}\n#define GV_PLEAD_L_SH {PLEAD_L[1]}\n"
+               f"#define GV_PLEAD_LEAD {PLEAD_LEAD}\n")
+    plead = ref.q_plead(inp[0].tolist(), inp[1].tolist(), inp[4].tolist(), PLEAD_L[0], PLEAD_L[1],
+                        PLEAD_LEAD, coef, 0, 1200 << 16)
+    out.append(_array("int32_t", "GV_PLEAD_OUT", plead))
     return "".join(out)
 
 

@@ -51,7 +51,7 @@ def _expect_pass(res: subprocess.CompletedProcess, where: str):
     out = res.stdout
     assert res.returncode == 0, f"{where}: exit {res.returncode}\n{out}\n{res.stderr}"
     groups = re.findall(r"^ok (\w+) (\d+)$", out, re.M)
-    assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional"], out
+    assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional", "plead"], out
     m = re.search(r"^golden: PASS (\d+)$", out, re.M)
     assert m and int(m.group(1)) == sum(int(n) for _, n in groups) > 6000, out
 
