@@ -113,3 +113,182 @@ def qemu_command(elf: Path, *extra) -> list[str]:
 def run_qemu(elf: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
     """Run an ELF under QEMU; its semihosting output is stdout, its exit code QEMU's."""
     return _run(qemu_command(elf), timeout=timeout)
+
+
+# ---------------------------------------------------------------------------
+# the target bench
+
+#: SPEC §10 budgets (N = 400)
+BUDGETS = {"tick_instructions": 8_400, "fixed_update_instructions": 3_000_000,
+           "float32_update_instructions": 20_000_000, "flash_bytes": 64 * 1024,
+           "static_ram_bytes": 64 * 1024, "stack_bytes": 4 * 1024}
+N_TICKS = 400
+UPDATES = ("proposed", "conventional", "plead")
+
+
+def golden_vectors_header() -> Path:
+    """tests/target/gen_vectors.py's header in the build cache (needs the checkout)."""
+    import importlib.util
+
+    gen = RUNNERS / "gen_vectors.py"
+    if not gen.exists():
+        raise TargetError(f"{gen} not found: the target bench needs a source checkout of clutch-ilc")
+    spec = importlib.util.spec_from_file_location("_clutch_gen_vectors", gen)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = mod.header()
+    d = CACHE / "vectors" / _digest([], [text])
+    d.mkdir(parents=True, exist_ok=True)
+    if not (d / "golden_vectors.h").exists():
+        (d / "golden_vectors.h").write_text(text)
+    return d
+
+
+def bench_elf(opt: str = "-O2") -> Path:
+    vectors = golden_vectors_header()
+    srcs = [BOARD / "bench_main.c"] + [CSRC / s for s in FIXED_SOURCES]
+    flags = ARM_FLAGS + (opt, "-Wno-unused-const-variable")
+    return build(f"bench{opt}.elf", "arm-none-eabi-gcc", srcs + [BOARD / s for s in BOARD_SOURCES],
+                 [vectors, CSRC, BOARD], flags, ("-T", str(BOARD / "link.ld"), *ARM_LINK))
+
+
+def count_segments(elf: Path, timeout: float = 600.0) -> tuple[list[int], str]:
+    """Instructions executed between each bench_begin and the next bench_end,
+    and the image's semihosting output.  QEMU logs one line per executed
+    translation block; with -singlestep a block is one instruction, and the
+    line ends with the symbol it belongs to.  The log is streamed through a
+    FIFO (a full trace is hundreds of MB)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        fifo = os.path.join(tmp, "exec.log")
+        os.mkfifo(fifo)
+        proc = subprocess.Popen(qemu_command(elf, "-singlestep", "-d", "exec,nochain", "-D", fifo),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out: dict[str, bytes] = {}
+
+        def drain(name, stream):
+            out[name] = stream.read()
+
+        threads = [threading.Thread(target=drain, args=(k, s)) for k, s in
+                   (("stdout", proc.stdout), ("stderr", proc.stderr))]
+        for t in threads:
+            t.start()
+        counts, n, inside = [], 0, False
+        with open(fifo, "rb", buffering=1 << 20) as log:
+            for line in log:
+                if inside:
+                    if line.endswith(b" bench_end\n"):
+                        counts.append(n)
+                        inside = False
+                    else:
+                        n += 1
+                elif line.endswith(b" bench_begin\n"):
+                    inside, n = True, 1
+        try:
+            rc = proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise TargetError(f"{elf.name}: QEMU did not finish in {timeout:.0f} s") from None
+        for t in threads:
+            t.join()
+    stdout = out.get("stdout", b"").decode(errors="replace")
+    if rc != 0:
+        raise TargetError(f"{elf.name}: exit status {rc}: {stdout.strip()} {out.get('stderr', b'').decode()}")
+    return counts, stdout
+
+
+def section_sizes(elf: Path) -> dict[str, int]:
+    res = _run(["arm-none-eabi-size", "-A", elf])
+    if res.returncode != 0:
+        raise TargetError(res.stderr.strip())
+    sizes = {}
+    for line in res.stdout.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0].startswith(".") and parts[1].isdigit():
+            sizes[parts[0]] = int(parts[1])
+    return sizes
+
+
+@dataclass(frozen=True)
+class TargetCost:
+    opt: str
+    tick_max: int
+    tick_mean: float
+    updates: dict
+    flash_bytes: int
+    static_ram_bytes: int
+    stack_bytes: int
+    stack_reserved: int
+
+    def as_dict(self) -> dict:
+        us = 1e6 / CLOCK_HZ
+        d = {"opt": self.opt, "clock_hz": CLOCK_HZ, "cycles_per_instruction": 1,
+             "tick_instructions_max": self.tick_max, "tick_instructions_mean": round(self.tick_mean, 1),
+             "tick_us_max": round(self.tick_max * us, 2),
+             "flash_bytes": self.flash_bytes, "static_ram_bytes": self.static_ram_bytes,
+             "stack_bytes": self.stack_bytes, "stack_reserved_bytes": self.stack_reserved}
+        for name, n in self.updates.items():
+            d[f"update_{name}_instructions"] = n
+            d[f"update_{name}_ms"] = round(n * us / 1e3, 3)
+        d["budgets"] = dict(BUDGETS)
+        d["within_budget"] = self.within_budget()
+        return d
+
+    def within_budget(self) -> dict:
+        b = BUDGETS
+        ok = {"tick": self.tick_max <= b["tick_instructions"],
+              "flash": self.flash_bytes <= b["flash_bytes"],
+              "static_ram": self.static_ram_bytes <= b["static_ram_bytes"],
+              "stack": self.stack_bytes <= b["stack_bytes"]}
+        for name, n in self.updates.items():
+            ok[f"update_{name}"] = n <= b["fixed_update_instructions"]
+        return ok
+
+
+def measure(opt: str = "-O2") -> TargetCost:
+    """Build the bench image and measure it (deterministic: the same numbers every run)."""
+    missing = missing_tools()
+    if missing:
+        raise TargetError(f"{INSTALL_HINT} (missing: {', '.join(missing)})")
+    elf = bench_elf(opt)
+    counts, stdout = count_segments(elf)
+    if len(counts) != N_TICKS + len(UPDATES):
+        raise TargetError(f"bench image gave {len(counts)} marked segments, expected {N_TICKS + len(UPDATES)}")
+    ticks = counts[:N_TICKS]
+    sizes = section_sizes(elf)
+    # flash: code + read-only data + the .data initialisers; the .stimulus
+    # section (the recorded trial the bench replays) is not firmware
+    flash = sizes.get(".text", 0) + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0)
+    ram = sizes.get(".data", 0) + sizes.get(".bss", 0)
+    stack = [int(line.split()[1]) for line in stdout.splitlines() if line.startswith("stack_bytes ")]
+    if not stack:
+        raise TargetError(f"bench image printed no stack figure: {stdout!r}")
+    return TargetCost(opt=opt, tick_max=max(ticks), tick_mean=sum(ticks) / len(ticks),
+                      updates=dict(zip(UPDATES, counts[N_TICKS:])), flash_bytes=flash,
+                      static_ram_bytes=ram, stack_bytes=stack[0], stack_reserved=sizes.get(".stack", 0))
+
+
+def run_bench() -> dict:
+    """`clutch-ilc bench --target`: {"target": {...}} with the figures at -O2 and -Os."""
+    return {f"target {opt}": measure(opt).as_dict() for opt in ("-O2", "-Os")}
+
+
+def table(results: dict) -> str:
+    """The bench's figures against the SPEC §10 budgets, one block per build."""
+    lines = [f"Cortex-M4F (QEMU mps2-an386), N = {N_TICKS}; time at {CLOCK_HZ / 1e6:.0f} MHz, "
+             "1 instruction = 1 cycle"]
+    for key, d in results.items():
+        b = d["budgets"]
+        rows = [("control tick, worst (instructions)", d["tick_instructions_max"], b["tick_instructions"]),
+                ("control tick, mean (instructions)", d["tick_instructions_mean"], None)]
+        rows += [(f"update {name} (instructions)", d[f"update_{name}_instructions"],
+                  b["fixed_update_instructions"]) for name in UPDATES]
+        rows += [("flash, text + rodata + data (bytes)", d["flash_bytes"], b["flash_bytes"]),
+                 ("static RAM, data + bss (bytes)", d["static_ram_bytes"], b["static_ram_bytes"]),
+                 ("stack, deepest use (bytes)", d["stack_bytes"], b["stack_bytes"])]
+        lines.append(key)
+        for label, value, budget in rows:
+            verdict = "" if budget is None else f"<= {budget:>11,}  {'ok' if value <= budget else 'OVER'}"
+            lines.append(f"  {label:<38} {value:>11,.0f}  {verdict}")
+        lines.append(f"  {'tick worst / update proposed':<38} {d['tick_us_max']:>9.1f} us / "
+                     f"{d['update_proposed_ms']:.2f} ms")
+    return "\n".join(lines)

@@ -13,6 +13,9 @@ def add_subparser(sub) -> None:
     )
     p.add_argument("--json", action="store_true",
                    help="print the results as one JSON object instead of a table")
+    p.add_argument("--target", action="store_true",
+                   help="measure the C kernels on the Cortex-M4F under QEMU instead (instructions per "
+                        "tick and per update, flash, RAM, stack; see docs/target.md)")
     p.set_defaults(func=run)
 
 
@@ -29,6 +32,12 @@ def _table(results: dict[str, dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.target:
+        from clutch_ilc import bench_target
+
+        results = bench_target.run_bench()
+        print(json.dumps(results, indent=2) if args.json else bench_target.table(results))
+        return 0
     from clutch_ilc import benchmarks
 
     results = benchmarks.run_all()

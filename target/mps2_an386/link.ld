@@ -25,6 +25,13 @@ SECTIONS
         . = ALIGN(4);
     } > FLASH
 
+    /* test and bench stimuli (recorded trials; a TCU has them in RAM): kept
+     * apart so that .text + .data is the firmware's flash figure */
+    .stimulus :
+    {
+        *(.stimulus)
+    } > FLASH
+
     .ARM.exidx :
     {
         *(.ARM.exidx* .gnu.linkonce.armexidx.*)

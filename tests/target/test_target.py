@@ -133,3 +133,13 @@ def test_the_floating_point_check_sees_fpu_code(toolchain, tmp_path):
     dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True,
                          check=True).stdout
     assert re.search(r"^\s+[0-9a-f]+:\s+(?:[0-9a-f]{4}\s?){1,2}\s+vmul\.f32", dis, re.M)
+
+
+def test_instruction_counter_is_exact(toolchain):
+    """The bench counts every executed instruction between the markers: 100
+    and 7 NOPs come out as 102 and 9 (2 = bench_begin's return + the call of
+    bench_end), the same at every run."""
+    elf = bt.arm_elf("count_check.elf", [bt.RUNNERS / "count_check.c"], [], "-O2")
+    counts, _ = bt.count_segments(elf)
+    assert counts == [102, 9]
+    assert bt.count_segments(elf)[0] == counts
