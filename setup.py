@@ -5,7 +5,8 @@ Every extension is compiled with the same flags; the kernels are pure C
 runs are C99 in ilc_core/csrc/: an extension lists the .c files it calls
 (`C_SOURCES`), so the host package compiles the target's own source.
 `-ffp-contract=off`: no fused multiply-add, so float32 kernels round on the
-host as on the Cortex-M4F.
+host as on the Cortex-M4F; `-fno-math-errno`: sqrt is the bare IEEE
+instruction on both (no errno branch into libm).
 """
 from Cython.Build import cythonize
 from setuptools import Extension, setup
@@ -16,6 +17,7 @@ EXTENSIONS = [
     "ilc_core.laws._ilc",
     "clutch_model._nominal",
     "ilc_core.laws._norm_optimal",
+    "ilc_core.laws._norm_optimal_f32",
     "ilc_core.observer._observer",
     "clutch_model._physics",
     "firmware_sim._plant",
@@ -25,6 +27,7 @@ CSRC = "ilc_core/csrc"
 C_SOURCES = {
     "ilc_core.fixed._fixed": ["q_fixed.c"],
     "ilc_core.fixed._fixed_kernels": ["q_fixed.c", "q_kernels.c"],
+    "ilc_core.laws._norm_optimal_f32": ["f32_norm_optimal.c"],
 }
 
 ext_modules = [
@@ -32,7 +35,7 @@ ext_modules = [
         name,
         [name.replace(".", "/") + ".pyx"] + [f"{CSRC}/{c}" for c in C_SOURCES.get(name, [])],
         include_dirs=[CSRC],
-        extra_compile_args=["-O3", "-ffp-contract=off"],
+        extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno"],
         libraries=["m"],
     )
     for name in EXTENSIONS

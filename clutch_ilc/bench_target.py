@@ -38,7 +38,7 @@ CACHE = ROOT / "build" / "target"
 #: the kernels' C sources (the fixed-point files contain no floating point)
 FIXED_SOURCES = ("q_fixed.c", "q_kernels.c")
 BOARD_SOURCES = ("startup.c", "semihost.c", "libc_min.c")
-WARN = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off")
+WARN = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-fno-math-errno")
 ARM_CPU = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
 ARM_FLAGS = WARN + ARM_CPU + ("-ffreestanding", "-ffunction-sections", "-fdata-sections")
 ARM_LINK = ("-nostdlib", "-Wl,--gc-sections", "-lgcc")

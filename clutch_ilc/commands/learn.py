@@ -36,10 +36,10 @@ def _common(p) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="seed of the measurement noise, overrides [noise] seed")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration")
-    p.add_argument("--kernel", choices=("f64", "q"), default="f64",
-                   help="controller kernels: float64 (default) or fixed point (observer, proposed "
-                        "and conventional laws; plead and norm-optimal have no fixed-point version "
-                        "and stay float64)")
+    p.add_argument("--kernel", choices=("f64", "q", "target"), default="f64",
+                   help="controller kernels: float64 (default); q = fixed point (observer, proposed, "
+                        "conventional and plead; norm-optimal stays float64); target = the arithmetic "
+                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",

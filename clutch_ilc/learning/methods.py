@@ -127,6 +127,21 @@ def _rho_diagnostic(cfg: Config, gains: ilc.ProposedGains):
     return diagnose
 
 
+#: `--kernel` choices of learn/compare; "target" runs what the Cortex-M4F runs (docs/target.md)
+RUN_KERNELS = ("f64", "q", "target")
+
+
+def law_kernel(kernel: str, method: str) -> str:
+    """The kernel a method's law runs for a run-level kernel choice: "target"
+    is fixed point everywhere except norm-optimal, which the target runs in
+    float32 (it has no fixed-point version)."""
+    if kernel not in RUN_KERNELS:
+        raise ConfigError(f"kernel must be one of {RUN_KERNELS}, got {kernel!r}")
+    if kernel == "target":
+        return "f32" if method == "norm-optimal" else "q"
+    return kernel
+
+
 def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object]:
     """The reference and the observer, the same for every method of a run
     (the observer's gain design is the costly part; `Observer.run` starts
@@ -137,7 +152,7 @@ def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object
                           f"use a small value, e.g. 0.01)")
     ref = reference_of(cfg)
     return ref, make_observer(cfg.nominal_params, ref, cfg.trial.Ts, cfg.noise.sigma_w, cfg.observer,
-                              kernel=kernel)
+                              kernel=law_kernel(kernel, "observer"))
 
 
 def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
@@ -146,6 +161,7 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
     check_method(name)
     P, Ts = cfg.nominal_params, cfg.trial.Ts
     ref, observer = shared if shared is not None else shared_setup(cfg, kernel=kernel)
+    kernel = law_kernel(kernel, name)
     u0 = initial_input(cfg, ref)
     diagnose = None
     if name in ("proposed", "proposed-literal"):
@@ -167,7 +183,8 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         inner = ilc.ConventionalLaw(P, ref, Ts, s, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
         law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
     elif name == "norm-optimal":
-        # kernel "q" runs the float64 update: it has no fixed-point version (the observer does)
+        # kernel "q" runs the float64 update: it has no fixed-point version (the observer does);
+        # "f32" (from --kernel target) the float32 C kernel of the target
         s = cfg.norm_optimal
         schedule = norm_optimal.PhasedSchedule(
             fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),

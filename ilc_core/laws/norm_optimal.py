@@ -23,8 +23,11 @@ needs a small step to average the noise).
 
 Kernels: kernel="f64" (compiled `_norm_optimal.pyx`: one backward Riccati
 sweep and one forward sweep, O(N)), "oracle" (this module: G formed
-explicitly, the normal equations solved densely, O(N^3)), and "q", which runs
-the float64 kernel: the update has no fixed-point version (as for plead).
+explicitly, the normal equations solved densely, O(N^3)), "f32" (the
+float32 C kernel the Cortex-M4F runs, ilc_core/csrc/f32_norm_optimal.c: the
+same sweeps, the x1-only model functions read from float32 tables, see
+`f32_tables`), and "q", which runs the float64 kernel: the update has no
+fixed-point version.
 
 This module never imports the bus, a clock or threads (STYLE 1).
 """
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -43,6 +47,50 @@ from ilc_core.reference import Reference
 
 #: doubles of the compiled kernel's work buffer per tick (A 4, B 2, C 1, e 1, gain 4)
 WORK_PER_TICK = 12
+#: nodes of the float32 kernel's x1 tables over [0, x_pz0 + 10 sigma N_c] (~2 um apart)
+F32_TABLE_NODES = 1024
+F32_TABLE_CAP = 1e30
+#: the kernels NormOptimalLaw accepts: the shared ones and its float32 target kernel
+NO_KERNELS = KERNELS + ("f32",)
+
+
+def f32_x1_max(params: ClutchParams) -> float:
+    """Upper end of the float32 tables [m]: the observer's x1 clamp."""
+    return params.x_pz0 + 10.0 * params.sigma * params.N_c
+
+
+def f32_table_values(params: ClutchParams, nodes: int = F32_TABLE_NODES) -> dict:
+    """Design time (float64, then rounded to float32): the x1-only model
+    functions of the linearisation on the uniform grid, and the constants.
+    F0 = F_s + k_rs x1 + F_c [N], dF0 [N/m], c = c_p + sq_factor d_sq [N s/m],
+    dc [N s/m^2], dh = h'(x1) [N m/m]."""
+    from clutch_model import _physics
+
+    x = np.linspace(0.0, f32_x1_max(params), int(nodes))
+    ev = lambda name: np.asarray(_physics.eval1(params, name, x), dtype=np.float64)  # noqa: E731
+    p = params
+    k = 4.0 * p.c_q * math.sqrt(p.r_n / p.rho) / p.A_p
+    tables = {"F0": p.F_s + p.k_rs * x + ev("contact_force"), "dF0": p.k_rs + ev("contact_force_d1"),
+              "c": p.c_p + p.sq_factor * ev("squeeze_damping"), "dc": p.sq_factor * ev("squeeze_damping_d1"),
+              "dh": ev("torque_d1")}
+    consts = {"inv_step": (nodes - 1) / f32_x1_max(p), "k2": k * k, "inv_A_p": 1.0 / p.A_p, "P_s": p.P_s,
+              "P_t": p.P_t, "A_s_cs": p.A_s / p.c_s, "k_s_cs": p.k_s / p.c_s, "g": p.K_mag / p.c_s}
+    # deep in the pack (x1 > 1.88 mm for NOMINAL, beyond any trial) the squeeze
+    # damping exceeds float32: the tables saturate at +-F32_TABLE_CAP, never inf
+    cap = F32_TABLE_CAP
+    return {"tables": {n: np.clip(v, -cap, cap).astype(np.float32) for n, v in tables.items()},
+            "consts": {n: float(np.float32(v)) for n, v in consts.items()}}
+
+
+@lru_cache(maxsize=8)
+def f32_tables(params: ClutchParams):
+    """The float32 kernel's model (cached: ClutchParams is frozen)."""
+    from ilc_core.laws import _norm_optimal_f32
+
+    v = f32_table_values(params)
+    t, c = v["tables"], v["consts"]
+    return _norm_optimal_f32.F32Tables(t["F0"], t["dF0"], t["c"], t["dc"], t["dh"], c["inv_step"], c["k2"],
+                                       c["inv_A_p"], c["P_s"], c["P_t"], c["A_s_cs"], c["k_s_cs"], c["g"])
 
 
 @dataclass(frozen=True)
@@ -228,7 +276,8 @@ class NormOptimalLaw(_LawBase):
     schedule : the step over trials: a `BetaSchedule` (one step for the whole trial)
         or a `PhasedSchedule` (one before and one after contact).
     qfilter : the zero-phase Q-filter on the torque error.
-    kernel : "f64" (compiled), "oracle" (dense NumPy) or "q" (runs "f64": no fixed-point version).
+    kernel : "f64" (compiled), "oracle" (dense NumPy), "f32" (the target's float32 C kernel)
+        or "q" (runs "f64": no fixed-point version).
 
     `update(trial)` uses the trial's number (`trial.number`, 1-based, as the
     learning loop's StoredTrial carries it) when it is set (> 0) and otherwise
@@ -242,7 +291,10 @@ class NormOptimalLaw(_LawBase):
                  schedule: BetaSchedule | PhasedSchedule = BetaSchedule(),
                  qfilter: QFilterSettings = QFilterSettings(),
                  substeps: int = 4, kernel: str = "f64"):
-        super().__init__(params, reference, Ts, qfilter.cutoff_hz, kernel)
+        if kernel not in NO_KERNELS:
+            raise ConfigError(f"norm-optimal kernel must be one of {NO_KERNELS}, got {kernel!r}")
+        super().__init__(params, reference, Ts, qfilter.cutoff_hz, "f64" if kernel == "f32" else kernel)
+        self.kernel = kernel
         _check_weights(w_u, w_d)
         if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
             raise ConfigError(f"norm-optimal substeps = {substeps!r}: must be an integer >= 1")
@@ -283,12 +335,26 @@ class NormOptimalLaw(_LawBase):
         if self.kernel == "oracle":
             return norm_optimal_oracle(self.model, u, y, x_hat, self.y_ref0, self.w_u, self.w_d, beta,
                                        self.cutoff_hz, self.Ts, self.substeps)
+        if self.kernel == "f32":
+            return self._update_f32(u, y, x_hat, beta)
         from ilc_core.laws import _norm_optimal
         out = np.empty(self.n)
         _norm_optimal.update(self.params, u, y, x_hat, self.y_ref0, self.b, self.a, self.zi, self.Ts,
                              self.substeps, self.w_u, self.w_d, beta, U_MIN, U_MAX,
                              self._work, self._work_no, self._du, out)
         return out
+
+    def _update_f32(self, u, y, x_hat, beta) -> np.ndarray:
+        f = np.float32
+        n = self.n
+        out, du = np.empty(n, f), np.empty(n, f)
+        f32_tables(self.params).update(
+            u.astype(f), y.astype(f), np.ascontiguousarray(x_hat, dtype=f), self.y_ref0.astype(f),
+            self.b.astype(f), self.a.astype(f), self.zi.astype(f), f(self.Ts / self.substeps), self.substeps,
+            f(self.w_u), f(self.w_d), beta.astype(f), f(U_MIN), f(U_MAX), np.empty(n + 2 * PADLEN, f),
+            np.empty(WORK_PER_TICK * n, f), du, out)
+        self._du[:] = du
+        return out.astype(np.float64)   # exact: the float32 bits survive the widening
 
     @property
     def last_step(self) -> np.ndarray:
