@@ -37,6 +37,8 @@ CACHE = ROOT / "build" / "target"
 
 #: the kernels' C sources (the fixed-point files contain no floating point)
 FIXED_SOURCES = ("q_fixed.c", "q_kernels.c")
+#: the float32 kernel (single precision, no libm)
+FLOAT_SOURCES = ("f32_norm_optimal.c",)
 BOARD_SOURCES = ("startup.c", "semihost.c", "libc_min.c")
 WARN = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-fno-math-errno")
 ARM_CPU = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
@@ -123,7 +125,8 @@ BUDGETS = {"tick_instructions": 8_400, "fixed_update_instructions": 3_000_000,
            "float32_update_instructions": 20_000_000, "flash_bytes": 64 * 1024,
            "static_ram_bytes": 64 * 1024, "stack_bytes": 4 * 1024}
 N_TICKS = 400
-UPDATES = ("proposed", "conventional", "plead")
+#: the laws, by the BENCH_LAW number of target/mps2_an386/bench_main.c
+UPDATES = ("proposed", "conventional", "plead", "norm-optimal-f32")
 
 
 def golden_vectors_header() -> Path:
@@ -144,11 +147,12 @@ def golden_vectors_header() -> Path:
     return d
 
 
-def bench_elf(opt: str = "-O2") -> Path:
+def bench_elf(law: str, opt: str = "-O2") -> Path:
+    """The bench image of a firmware with the observer and `law`."""
     vectors = golden_vectors_header()
-    srcs = [BOARD / "bench_main.c"] + [CSRC / s for s in FIXED_SOURCES]
-    flags = ARM_FLAGS + (opt, "-Wno-unused-const-variable")
-    return build(f"bench{opt}.elf", "arm-none-eabi-gcc", srcs + [BOARD / s for s in BOARD_SOURCES],
+    srcs = [BOARD / "bench_main.c"] + [CSRC / s for s in FIXED_SOURCES + FLOAT_SOURCES]
+    flags = ARM_FLAGS + (opt, "-Wno-unused-const-variable", f"-DBENCH_LAW={UPDATES.index(law) + 1}")
+    return build(f"bench-{law}{opt}.elf", "arm-none-eabi-gcc", srcs + [BOARD / s for s in BOARD_SOURCES],
                  [vectors, CSRC, BOARD], flags, ("-T", str(BOARD / "link.ld"), *ARM_LINK))
 
 
@@ -209,50 +213,46 @@ def section_sizes(elf: Path) -> dict[str, int]:
 
 
 @dataclass(frozen=True)
-class TargetCost:
+class LawCost:
+    """One firmware image: the observer's tick and one law's update."""
+    law: str
     opt: str
     tick_max: int
     tick_mean: float
-    updates: dict
+    update: int
     flash_bytes: int
     static_ram_bytes: int
     stack_bytes: int
-    stack_reserved: int
 
-    def as_dict(self) -> dict:
-        us = 1e6 / CLOCK_HZ
-        d = {"opt": self.opt, "clock_hz": CLOCK_HZ, "cycles_per_instruction": 1,
-             "tick_instructions_max": self.tick_max, "tick_instructions_mean": round(self.tick_mean, 1),
-             "tick_us_max": round(self.tick_max * us, 2),
-             "flash_bytes": self.flash_bytes, "static_ram_bytes": self.static_ram_bytes,
-             "stack_bytes": self.stack_bytes, "stack_reserved_bytes": self.stack_reserved}
-        for name, n in self.updates.items():
-            d[f"update_{name}_instructions"] = n
-            d[f"update_{name}_ms"] = round(n * us / 1e3, 3)
-        d["budgets"] = dict(BUDGETS)
-        d["within_budget"] = self.within_budget()
-        return d
+    def update_budget(self) -> int:
+        return BUDGETS["float32_update_instructions" if self.law.endswith("f32") else "fixed_update_instructions"]
 
     def within_budget(self) -> dict:
         b = BUDGETS
-        ok = {"tick": self.tick_max <= b["tick_instructions"],
-              "flash": self.flash_bytes <= b["flash_bytes"],
-              "static_ram": self.static_ram_bytes <= b["static_ram_bytes"],
-              "stack": self.stack_bytes <= b["stack_bytes"]}
-        for name, n in self.updates.items():
-            ok[f"update_{name}"] = n <= b["fixed_update_instructions"]
-        return ok
+        return {"tick": self.tick_max <= b["tick_instructions"], "update": self.update <= self.update_budget(),
+                "flash": self.flash_bytes <= b["flash_bytes"],
+                "static_ram": self.static_ram_bytes <= b["static_ram_bytes"],
+                "stack": self.stack_bytes <= b["stack_bytes"]}
+
+    def as_dict(self) -> dict:
+        us = 1e6 / CLOCK_HZ
+        return {"law": self.law, "opt": self.opt, "clock_hz": CLOCK_HZ, "cycles_per_instruction": 1,
+                "tick_instructions_max": self.tick_max, "tick_instructions_mean": round(self.tick_mean, 1),
+                "tick_us_max": round(self.tick_max * us, 2), "update_instructions": self.update,
+                "update_ms": round(self.update * us / 1e3, 3), "update_budget": self.update_budget(),
+                "flash_bytes": self.flash_bytes, "static_ram_bytes": self.static_ram_bytes,
+                "stack_bytes": self.stack_bytes, "within_budget": self.within_budget()}
 
 
-def measure(opt: str = "-O2") -> TargetCost:
-    """Build the bench image and measure it (deterministic: the same numbers every run)."""
+def measure(law: str, opt: str = "-O2") -> LawCost:
+    """Build the bench image of `law` and measure it (deterministic: the same numbers every run)."""
     missing = missing_tools()
     if missing:
         raise TargetError(f"{INSTALL_HINT} (missing: {', '.join(missing)})")
-    elf = bench_elf(opt)
+    elf = bench_elf(law, opt)
     counts, stdout = count_segments(elf)
-    if len(counts) != N_TICKS + len(UPDATES):
-        raise TargetError(f"bench image gave {len(counts)} marked segments, expected {N_TICKS + len(UPDATES)}")
+    if len(counts) != N_TICKS + 1:
+        raise TargetError(f"bench image gave {len(counts)} marked segments, expected {N_TICKS + 1}")
     ticks = counts[:N_TICKS]
     sizes = section_sizes(elf)
     # flash: code + read-only data + the .data initialisers; the .stimulus
@@ -262,33 +262,31 @@ def measure(opt: str = "-O2") -> TargetCost:
     stack = [int(line.split()[1]) for line in stdout.splitlines() if line.startswith("stack_bytes ")]
     if not stack:
         raise TargetError(f"bench image printed no stack figure: {stdout!r}")
-    return TargetCost(opt=opt, tick_max=max(ticks), tick_mean=sum(ticks) / len(ticks),
-                      updates=dict(zip(UPDATES, counts[N_TICKS:])), flash_bytes=flash,
-                      static_ram_bytes=ram, stack_bytes=stack[0], stack_reserved=sizes.get(".stack", 0))
+    return LawCost(law=law, opt=opt, tick_max=max(ticks), tick_mean=sum(ticks) / len(ticks),
+                   update=counts[N_TICKS], flash_bytes=flash, static_ram_bytes=ram, stack_bytes=stack[0])
 
 
-def run_bench() -> dict:
-    """`clutch-ilc bench --target`: {"target": {...}} with the figures at -O2 and -Os."""
-    return {f"target {opt}": measure(opt).as_dict() for opt in ("-O2", "-Os")}
+def run_bench(opt: str = "-O2") -> dict:
+    """`clutch-ilc bench --target`: {"target <law>": figures} for each law's firmware image."""
+    return {f"target {law}": measure(law, opt).as_dict() for law in UPDATES} | {
+        "target budgets (SPEC §10)": dict(BUDGETS)}
 
 
 def table(results: dict) -> str:
-    """The bench's figures against the SPEC §10 budgets, one block per build."""
-    lines = [f"Cortex-M4F (QEMU mps2-an386), N = {N_TICKS}; time at {CLOCK_HZ / 1e6:.0f} MHz, "
-             "1 instruction = 1 cycle"]
-    for key, d in results.items():
-        b = d["budgets"]
-        rows = [("control tick, worst (instructions)", d["tick_instructions_max"], b["tick_instructions"]),
-                ("control tick, mean (instructions)", d["tick_instructions_mean"], None)]
-        rows += [(f"update {name} (instructions)", d[f"update_{name}_instructions"],
-                  b["fixed_update_instructions"]) for name in UPDATES]
-        rows += [("flash, text + rodata + data (bytes)", d["flash_bytes"], b["flash_bytes"]),
-                 ("static RAM, data + bss (bytes)", d["static_ram_bytes"], b["static_ram_bytes"]),
-                 ("stack, deepest use (bytes)", d["stack_bytes"], b["stack_bytes"])]
-        lines.append(key)
-        for label, value, budget in rows:
-            verdict = "" if budget is None else f"<= {budget:>11,}  {'ok' if value <= budget else 'OVER'}"
-            lines.append(f"  {label:<38} {value:>11,.0f}  {verdict}")
-        lines.append(f"  {'tick worst / update proposed':<38} {d['tick_us_max']:>9.1f} us / "
-                     f"{d['update_proposed_ms']:.2f} ms")
+    """The bench's figures against the SPEC §10 budgets, one line per firmware image."""
+    b = results.get("target budgets (SPEC §10)", BUDGETS)
+    rows = [(k, d) for k, d in results.items() if "law" in d]
+    opt = rows[0][1]["opt"] if rows else ""
+    lines = [f"Cortex-M4F (QEMU mps2-an386, {opt}), N = {N_TICKS}: executed instructions counted by QEMU; "
+             f"time at {CLOCK_HZ / 1e6:.0f} MHz, 1 instruction = 1 cycle",
+             f"{'firmware (observer +)':<22}{'tick max':>10}{'tick mean':>11}{'update':>12}{'update ms':>11}"
+             f"{'flash B':>9}{'RAM B':>8}{'stack B':>9}  budget",
+             f"{'budget':<22}{b['tick_instructions']:>10,}{'':>11}{'3.0M/20M':>12}{'':>11}"
+             f"{b['flash_bytes']:>9,}{b['static_ram_bytes']:>8,}{b['stack_bytes']:>9,}"]
+    for _, d in rows:
+        ok = "ok" if all(d["within_budget"].values()) else \
+            "OVER: " + ",".join(k for k, v in d["within_budget"].items() if not v)
+        lines.append(f"{d['law']:<22}{d['tick_instructions_max']:>10,}{d['tick_instructions_mean']:>11,.0f}"
+                     f"{d['update_instructions']:>12,}{d['update_ms']:>11.2f}{d['flash_bytes']:>9,}"
+                     f"{d['static_ram_bytes']:>8,}{d['stack_bytes']:>9,}  {ok}")
     return "\n".join(lines)

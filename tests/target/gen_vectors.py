@@ -10,6 +10,7 @@ folder); the .npy/.txt files stay the one source of the vectors.
 from __future__ import annotations
 
 import sys
+import math
 from pathlib import Path
 
 import numpy as np
@@ -114,7 +115,64 @@ def header() -> str:
     plead = ref.q_plead(inp[0].tolist(), inp[1].tolist(), inp[4].tolist(), PLEAD_L[0], PLEAD_L[1],
                         PLEAD_LEAD, coef, 0, 1200 << 16)
     out.append(_array("int32_t", "GV_PLEAD_OUT", plead))
+    out.append(f32_header())
     return "".join(out)
+
+
+#: the float32 norm-optimal case: weights, step, Q-filter cutoff (the [norm_optimal] defaults' order of size)
+F32_CASE = {"w_u": 0.3, "w_d": 5.0, "beta": 0.7, "cutoff_hz": 50.0, "Ts": 1e-3, "substeps": 4}
+
+
+def _f32_literal(v) -> str:
+    v = float(np.float32(v))
+    return "0.0f" if v == 0.0 and math.copysign(1.0, v) > 0 else f"{v.hex()}f"
+
+
+def _f32_array(name: str, values) -> str:
+    vals = np.asarray(values, dtype=np.float32).ravel()
+    if not np.all(np.isfinite(vals)):
+        raise ValueError(f"{name}: non-finite float32 value")
+    return f"static const float {name}[{vals.size}] = {{{','.join(_f32_literal(v) for v in vals)}}};\n"
+
+
+def f32_header() -> str:
+    """The float32 norm-optimal update on the golden trial: inputs as exact
+    hexadecimal float literals, and the bit patterns of the Python package's
+    build of the same C kernel (f32_norm_optimal.c) as the expected output, so
+    the host runner and the Cortex-M4F reproduce build (a) bit for bit."""
+    from clutch_model.model import ClutchModel
+    from clutch_model.params import NOMINAL
+    from ilc_core.laws.norm_optimal import NormOptimalLaw, f32_table_values
+    from ilc_core.reference import build_reference
+
+    case = F32_CASE
+    inp = np.load(GOLDEN / "ilc_inputs.npy").astype(np.float64)
+    n = inp.shape[1]
+    u, y = inp[0] / 2.0**16, inp[1] / 2.0**20
+    x_hat = np.ascontiguousarray(inp[2:4].T / 2.0**39)
+    ref = build_reference(ClutchModel(NOMINAL), n, case["Ts"])
+    from ilc_core.laws.ilc import QFilterSettings
+
+    law = NormOptimalLaw(NOMINAL, ref, case["Ts"], w_u=case["w_u"], w_d=case["w_d"], substeps=case["substeps"],
+                         qfilter=QFilterSettings(cutoff_hz=case["cutoff_hz"]), kernel="f32")
+    out = law.update_arrays(u, y, x_hat, beta=case["beta"]).astype(np.float32)
+    du = law.last_step.astype(np.float32)
+    v = f32_table_values(NOMINAL)
+    t, c = v["tables"], v["consts"]
+    lines = [f"#define GV_F32_N {n}\n#define GV_F32_TABLE_N {t['F0'].shape[0]}\n",
+             f"#define GV_F32_SUBSTEPS {case['substeps']}\n"]
+    for k in ("inv_step", "k2", "inv_A_p", "P_s", "P_t", "A_s_cs", "k_s_cs", "g"):
+        lines.append(f"#define GV_F32_{k.upper()} ({_f32_literal(c[k])})\n")
+    for k, val in (("H", case["Ts"] / case["substeps"]), ("W_U", case["w_u"]), ("W_D", case["w_d"])):
+        lines.append(f"#define GV_F32_{k} ({_f32_literal(val)})\n")
+    for k in ("F0", "dF0", "c", "dc", "dh"):
+        lines.append(_f32_array(f"GV_F32_T_{k.upper()}", t[k]))
+    lines.append(_f32_array("GV_F32_B", law.b) + _f32_array("GV_F32_A", law.a) + _f32_array("GV_F32_ZI", law.zi))
+    for k, val in (("U", u), ("Y", y), ("XHAT", x_hat), ("YREF", ref.torque), ("BETA", np.full(n, case["beta"]))):
+        lines.append("GV_STIMULUS " + _f32_array(f"GV_F32_{k}", val))
+    lines.append(_array("uint32_t", "GV_F32_OUT_BITS", out.view(np.uint32).astype(np.int64)))
+    lines.append(_array("uint32_t", "GV_F32_DU_BITS", du.view(np.uint32).astype(np.int64)))
+    return "#define GV_HAVE_F32 1\n" + "".join(lines)
 
 
 if __name__ == "__main__":

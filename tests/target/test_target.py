@@ -20,7 +20,8 @@ import pytest
 
 from clutch_ilc import bench_target as bt
 
-RUNNER_SOURCES = [bt.RUNNERS / "golden_runner.c"] + [bt.CSRC / s for s in bt.FIXED_SOURCES]
+RUNNER_SOURCES = ([bt.RUNNERS / "golden_runner.c"] + [bt.CSRC / s for s in bt.FIXED_SOURCES]
+                  + [bt.CSRC / s for s in bt.FLOAT_SOURCES])
 INCLUDES = [bt.CSRC, bt.RUNNERS]
 
 
@@ -51,9 +52,10 @@ def _expect_pass(res: subprocess.CompletedProcess, where: str):
     out = res.stdout
     assert res.returncode == 0, f"{where}: exit {res.returncode}\n{out}\n{res.stderr}"
     groups = re.findall(r"^ok (\w+) (\d+)$", out, re.M)
-    assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional", "plead"], out
+    assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional", "plead",
+                                    "norm_optimal_f32"], out
     m = re.search(r"^golden: PASS (\d+)$", out, re.M)
-    assert m and int(m.group(1)) == sum(int(n) for _, n in groups) > 6000, out
+    assert m and int(m.group(1)) == sum(int(n) for _, n in groups) > 7000, out
 
 
 def _host_runner(vectors, extra=(), name="golden_host"):
@@ -121,6 +123,24 @@ def test_fixed_point_object_has_no_floating_point(toolchain, opt):
         assert not [u for u in undef if re.match(r"__aeabi_[fd]", u)], f"{src} {opt}: soft-float calls {undef}"
         assert undef <= {"__aeabi_ldivmod", "__aeabi_uldivmod", "memcpy", "memset", "q_lut1", "q_lut2"}, \
             f"{src} {opt}: unexpected external symbols {undef}"
+
+
+@pytest.mark.parametrize("opt", bt.OPT_LEVELS)
+def test_float32_object_is_single_precision_without_libm(toolchain, opt):
+    """The float32 kernel on the Cortex-M4F: hardware single precision only
+    (no .f64 instruction, no soft-float or double helper), and no libm call
+    (sqrt is the VSQRT.F32 instruction)."""
+    for src in bt.FLOAT_SOURCES:
+        obj = bt.build(src.replace(".c", f"{opt}.o"), "arm-none-eabi-gcc", [bt.CSRC / src], [bt.CSRC],
+                       bt.ARM_FLAGS + (opt, "-c"))
+        dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True,
+                             check=True).stdout
+        insns = re.findall(r"^\s+[0-9a-f]+:\s+(?:[0-9a-f]{4}\s?){1,2}\s+(\S+)", dis, re.M)
+        assert "vsqrt.f32" in insns and "vdiv.f32" in insns
+        assert not [i for i in insns if i.endswith(".f64")]
+        undef = {u for u in subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True,
+                                           text=True, check=True).stdout.split() if u != "U"}
+        assert undef <= {"memcpy", "memset"}, f"{src} {opt}: unexpected external symbols {undef}"
 
 
 def test_the_floating_point_check_sees_fpu_code(toolchain, tmp_path):
