@@ -48,3 +48,4 @@ target-toolchain:
 	  else echo "target tests will skip: install the toolchain with: sudo apt-get install $(TARGET_PKGS)"; fi; \
 	fi
 test: target-toolchain
+test-fast: target-toolchain

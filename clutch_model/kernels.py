@@ -3,6 +3,8 @@
     F64     the compiled float64 kernel (Cython over C)
     Q       the target's arithmetic: fixed point (Q-formats, saturating)
     ORACLE  the NumPy / plain-Python reference the tests compare against
+    F32     the target's float32 arithmetic (norm-optimal, which has no
+            fixed-point version; ilc_core/csrc/f32_norm_optimal.c)
 
 A component accepts a subset (the plant, for instance, has no fixed-point
 version: SPEC §3 is the bench's physics, not the TCU's) and says which with
@@ -19,6 +21,7 @@ class Kernel(str, Enum):
     F64 = "f64"
     Q = "q"
     ORACLE = "oracle"
+    F32 = "f32"
 
     def __str__(self) -> str:
         return self.value

@@ -40,6 +40,7 @@ from functools import lru_cache
 import numpy as np
 
 from ilc_core.errors import ConfigError, ShapeError
+from clutch_model.kernels import Kernel, parse_kernel
 from ilc_core.laws.ilc import KERNELS, PADLEN, U_MAX, U_MIN, QFilterSettings, _LawBase, qfilter_oracle
 from clutch_model.model import ClutchModel
 from clutch_model.params import ClutchParams
@@ -51,7 +52,7 @@ WORK_PER_TICK = 12
 F32_TABLE_NODES = 1024
 F32_TABLE_CAP = 1e30
 #: the kernels NormOptimalLaw accepts: the shared ones and its float32 target kernel
-NO_KERNELS = KERNELS + ("f32",)
+NO_KERNELS = KERNELS + (Kernel.F32,)
 
 
 def f32_x1_max(params: ClutchParams) -> float:
@@ -291,9 +292,8 @@ class NormOptimalLaw(_LawBase):
                  schedule: BetaSchedule | PhasedSchedule = BetaSchedule(),
                  qfilter: QFilterSettings = QFilterSettings(),
                  substeps: int = 4, kernel: str = "f64"):
-        if kernel not in NO_KERNELS:
-            raise ConfigError(f"norm-optimal kernel must be one of {NO_KERNELS}, got {kernel!r}")
-        super().__init__(params, reference, Ts, qfilter.cutoff_hz, "f64" if kernel == "f32" else kernel)
+        kernel = parse_kernel(kernel, NO_KERNELS, ConfigError, "norm-optimal")
+        super().__init__(params, reference, Ts, qfilter.cutoff_hz, Kernel.F64 if kernel == Kernel.F32 else kernel)
         self.kernel = kernel
         _check_weights(w_u, w_d)
         if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:

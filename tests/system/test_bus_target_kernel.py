@@ -18,6 +18,7 @@ def shared_target(cfg):  # noqa: F811
     return shared_setup(cfg, kernel="target")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["norm-optimal", "plead", "proposed"])
 def test_target_kernel_lockstep_equals_the_direct_loop(cfg, shared_target, rig_factory, method):  # noqa: F811
     n = 20

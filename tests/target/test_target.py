@@ -68,6 +68,7 @@ def test_host_runner_matches_golden(vectors):
     _expect_pass(subprocess.run([str(exe)], capture_output=True, text=True, timeout=60), "host -O2")
 
 
+@pytest.mark.slow
 def test_host_runner_clean_under_sanitizers(vectors):
     exe = _host_runner(vectors, ("-O1", "-g") + bt.SANITIZE, name="golden_host_asan")
     res = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120,
@@ -77,7 +78,11 @@ def test_host_runner_clean_under_sanitizers(vectors):
     assert "runtime error" not in res.stderr and "AddressSanitizer" not in res.stderr
 
 
-@pytest.mark.parametrize("opt", bt.OPT_LEVELS)
+#: -O2 is the build the firmware ships; -O0 and -Os are the slow (build-heavy) rest
+OPTS_SLOW_REST = [pytest.param(o, marks=[] if o == "-O2" else [pytest.mark.slow]) for o in bt.OPT_LEVELS]
+
+
+@pytest.mark.parametrize("opt", OPTS_SLOW_REST)
 def test_cortex_m4f_matches_golden(vectors, opt):
     elf = bt.arm_elf(f"golden{opt}.elf", RUNNER_SOURCES + [bt.BOARD / "runner_io_semihost.c"],
                      [vectors, *INCLUDES], opt)
