@@ -2,10 +2,10 @@
 
 The CRC comes from `fastcrc` (a maintained binding of the Rust `crc` crate's
 catalogue), not from a table of our own; the tests pin it to the catalogue's
-check value and to an independent bitwise CRC.  It is the fastest of the
-maintained libraries measured here (~0.2 us per frame, against ~1 us for
-anycrc and ~8-14 us for the pure-Python crccheck and crc), which matters at
-four CRCs per lockstep tick.
+check value and to an independent bitwise CRC.  It was chosen for speed
+among the maintained libraries (anycrc, and the pure-Python crccheck and crc,
+are slower), which matters at four CRCs per lockstep tick; `clutch-ilc bench`
+reports the codec's cost per frame.
 """
 from __future__ import annotations
 
@@ -27,6 +27,14 @@ def crc8_autosar(data: bytes | bytearray | memoryview, crc: int | None = None) -
     ``crc8_autosar(b, crc8_autosar(a)) == crc8_autosar(a + b)``.
     """
     return _crc8_calc(data, crc)
+
+
+def payload_crc(data: bytes | bytearray | memoryview, crc_byte: int, start: int) -> int:
+    """The E2E CRC of a whole payload `data` whose CRC sits at index `crc_byte`
+    (skipped), continuing from `start` (the message's `data_id_crc`)."""
+    if crc_byte == 0:
+        return _crc8_calc(data[1:], start)
+    return _crc8_calc(data[crc_byte + 1:], _crc8_calc(data[:crc_byte], start))
 
 
 def data_id_bytes(data_id: int) -> bytes:

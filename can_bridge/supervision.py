@@ -1,24 +1,30 @@
-"""E2E supervision of one received message (models: the AUTOSAR E2E state
-machine; opendbc's parser, where a frame with a bad counter or checksum never
-updates a value and a timeout is a multiple of the period).
+"""E2E supervision of one received message: the one state machine per received
+stream that judges its frames (models: the AUTOSAR E2E state machine; opendbc's
+parser, where one per-message state does counter and checksum, a frame with a
+bad counter or checksum never updates a value, and a timeout is a multiple of
+the period).
 
-Per frame, `check(decoded, now)` says whether its values may be used:
+Per frame, `MessageSupervisor.check(decoded, now)` says whether its values
+may be used:
 
-- refused: a failed CRC (wrong Data ID included: it fails the CRC), a wrong
-  DLC, a value outside the DBC range, an undecodable frame; or a counter that
-  is not 1..`max_counter_step` ahead of the last *accepted* frame's (step 1
-  = in sequence, 2 = one frame lost): a repeat (0), a late frame overtaken by
-  newer ones (a step of 15, 14, ...), or a jump;
-- accepted otherwise, including the very first frame (any counter), and the
-  second of two frames in sequence with each other after a jump: the sender
-  restarted, the new sequence is the reference (one frame lost to it).
+- refused: a frame the parser did not pass (`can_bridge.parser.FrameStatus`:
+  a failed CRC, a wrong Data ID included since it fails the CRC, a wrong DLC,
+  a value outside the DBC range, an undecodable frame), or a counter that
+  `AliveCounter` refuses;
+- accepted otherwise.
 
-The counter reference is the supervisor's own last accepted counter, not the
-codec's last received one, so a late frame is refused without spoiling the
-frames after it.
+`AliveCounter` (SPEC §8.2) holds the counter of the last *accepted* frame and
+of the last frame that passed the frame checks.  It accepts the very first
+frame (any counter), a counter 1..`max_step` ahead of the last accepted one
+(1 = in sequence, 2 = one frame lost), and the second of two frames in
+sequence with each other after a jump (the sender restarted: the new sequence
+is the reference).  It refuses a repeat (step 0), a late frame overtaken by
+newer ones (a step of 15, 14, ...) and any other jump.  Judging against the
+last accepted counter, not the last received one, refuses a late frame
+without spoiling the frames after it.
 
-Per message, a state: "no_data" (nothing valid since `restart`), "valid", or
-"invalid": entered after `invalid_after` refused frames in a row, or when no
+Per message, a `LinkState`: NO_DATA (nothing valid since `restart`), VALID,
+or INVALID: entered after `invalid_after` refused frames in a row, or when no
 accepted frame came for `timeout_s` (`poll(now)`); left after `valid_after`
 accepted frames in a row.  A refused frame is never used, whatever the state.
 The node decides what a state means (the ECU's safe state, the TCU's abort).
@@ -26,14 +32,87 @@ The node decides what a state means (the ECU's safe state, the TCU's abort).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-#: decode statuses whose frame is not to be used (can_bridge.codec.STATUSES)
-REFUSED = frozenset({"bad_crc", "bad_dlc", "out_of_range", "undecodable", "remote", "error_frame"})
+from can_bridge.parser import FrameStatus
+
+
+class Refusal(StrEnum):
+    """Why a frame of a known message was not used (`MessageSupervisor.last_refusal`),
+    or, TIMEOUT, why a message turned invalid without a frame."""
+
+    ERROR_FRAME = FrameStatus.ERROR_FRAME.value
+    REMOTE = FrameStatus.REMOTE.value
+    UNDECODABLE = FrameStatus.UNDECODABLE.value
+    BAD_DLC = FrameStatus.BAD_DLC.value
+    BAD_CRC = FrameStatus.BAD_CRC.value
+    OUT_OF_RANGE = FrameStatus.OUT_OF_RANGE.value
+    COUNTER_REPEATED = "counter_repeated"  # the counter of the last accepted frame again
+    COUNTER_JUMP = "counter_jump"          # more than `max_step` ahead, or behind (a late frame)
+    TIMEOUT = "timeout"                    # no accepted frame for `timeout_s` (a state's reason only)
+
+
+class LinkState(StrEnum):
+    """The state of one supervised message."""
+
+    NO_DATA = "no_data"
+    VALID = "valid"
+    INVALID = "invalid"
+
+
+#: parser statuses whose frame is refused, with the refusal they give
+_REFUSED = {FrameStatus(r.value): r for r in Refusal if r.value in set(FrameStatus)}
+
+
+class AliveCounter:
+    """The alive-counter check of one received stream (SPEC §8.2: 4 bit, +1 per
+    frame, 15 wraps to 0); see the module docstring for the rule.
+
+    Feed it only frames that passed every frame check (CRC, DLC, range).
+    """
+
+    __slots__ = ("max_step", "last_accepted", "last_received", "step")
+
+    def __init__(self, max_step: int = 2):
+        if not 1 <= max_step <= 15:
+            raise ValueError(f"max_step = {max_step!r}: must be 1..15")
+        self.max_step = max_step
+        self.last_accepted: int | None = None
+        self.last_received: int | None = None
+        #: (counter - the last received one) mod 16 of the last frame checked:
+        #: 1 in sequence, 0 a repeat, 2..15 a jump; None on a first frame
+        self.step: int | None = None
+
+    def reset(self) -> None:
+        """Forget the stream: the next frame is a first frame (any counter)."""
+        self.last_accepted = self.last_received = self.step = None
+
+    def judge(self, counter: int) -> Refusal | None:
+        """Why `counter` would be refused now, or None; changes nothing."""
+        last_ok = self.last_accepted
+        if last_ok is None:
+            return None
+        step = (counter - last_ok) & 0xF
+        if 1 <= step <= self.max_step:
+            return None
+        last_rx = self.last_received
+        if last_rx is not None and last_rx != last_ok and (counter - last_rx) & 0xF == 1:
+            return None  # two in sequence after a jump: resynchronise
+        return Refusal.COUNTER_REPEATED if step == 0 else Refusal.COUNTER_JUMP
+
+    def check(self, counter: int) -> Refusal | None:
+        """Judge the frame with `counter` and take it into the state; None = accepted."""
+        why = self.judge(counter)
+        self.step = None if self.last_received is None else (counter - self.last_received) & 0xF
+        self.last_received = counter
+        if why is None:
+            self.last_accepted = counter
+        return why
 
 
 @dataclass(frozen=True)
 class SupervisionSettings:
-    """Thresholds of `MessageSupervisor` (stated here, tested in tests/test_supervision.py).
+    """Thresholds of `MessageSupervisor` (stated here, tested in tests/can_bridge/test_supervision.py).
 
     max_counter_step : largest accepted alive-counter step (1 = in sequence;
         2 accepts one lost frame in between).
@@ -49,20 +128,21 @@ class SupervisionSettings:
 class MessageSupervisor:
     """Supervision of one message; `timeout_s` None = no timeout (event messages)."""
 
-    def __init__(self, name: str, timeout_s: float | None, settings: SupervisionSettings = SupervisionSettings()):
+    def __init__(self, name: str, timeout_s: float | None,
+                 settings: SupervisionSettings = SupervisionSettings()):
         self.name, self.timeout_s, self.settings = name, timeout_s, settings
-        self.state = "no_data"
-        self.reason = None          # why it is invalid: "timeout" or the last refusal
-        self.refused = 0            # frames refused since creation
-        self.last_refusal = None    # why the last checked frame was refused (None: accepted)
+        self.state = LinkState.NO_DATA
+        self.reason: Refusal | None = None        # why it is invalid: TIMEOUT or the last refusal
+        self.refused = 0                          # frames refused since creation
+        self.last_refusal: Refusal | None = None  # why the last checked frame was refused (None: accepted)
+        self.counter = AliveCounter(settings.max_counter_step)
         self._bad_run = self._good_run = 0
         self._deadline = None
-        self._last_ok = None        # counter of the last accepted frame
-        self._last_rx = None        # counter of the last frame that passed the CRC
 
     def restart(self, now: float) -> None:
-        """Supervise anew from `now` (e.g. a trial start): no data yet, timeout armed."""
-        self.state, self.reason = "no_data", None
+        """Supervise anew from `now` (e.g. a trial start): no data yet, timeout armed.
+        The alive counter runs on (SPEC §8.2: counters do not reset at a trial start)."""
+        self.state, self.reason = LinkState.NO_DATA, None
         self._bad_run = self._good_run = 0
         self._deadline = None if self.timeout_s is None else now + self.timeout_s
 
@@ -70,47 +150,38 @@ class MessageSupervisor:
         """No timeout until the next `restart` (e.g. outside a trial)."""
         self._deadline = None
 
-    def refusal(self, d) -> str | None:
-        """Why the frame `d` (a can_bridge Decoded) must not be used, or None
-        (looks at the counter reference; does not change it)."""
-        if d.status in REFUSED:
-            return d.status
-        if getattr(d, "out_of_range", ()):  # also when the counter status came first
-            return "out_of_range"
-        c = d.counter
-        if c is None or self._last_ok is None:
-            return None
-        step = (c - self._last_ok) % 16
-        if 1 <= step <= self.settings.max_counter_step:
-            return None
-        if self._last_rx is not None and (c - self._last_rx) % 16 == 1 and self._last_rx != self._last_ok:
-            return None  # two in sequence after a jump: resynchronise
-        return "counter_repeated" if step == 0 else "counter_jump"
+    def refusal(self, d) -> Refusal | None:
+        """Why the frame `d` (a can_bridge Decoded) must not be used, or None;
+        changes nothing."""
+        why = _REFUSED.get(d.status)
+        if why is not None:
+            return why
+        return None if d.counter is None else self.counter.judge(d.counter)
 
     def check(self, d, now: float) -> bool:
         """Account for frame `d` of this message at `now`; True if its values may be used."""
-        why = self.last_refusal = self.refusal(d)
-        if d.status not in REFUSED and not getattr(d, "out_of_range", ()) and d.counter is not None:
-            self._last_rx = d.counter
-            if why is None:
-                self._last_ok = d.counter
+        why = _REFUSED.get(d.status)
+        if why is None and d.counter is not None:
+            why = self.counter.check(d.counter)
+        self.last_refusal = why
         if why is not None:
             self.refused += 1
             self._good_run = 0
             self._bad_run += 1
             if self._bad_run >= self.settings.invalid_after:
-                self.state, self.reason = "invalid", why
+                self.state, self.reason = LinkState.INVALID, why
             return False
         self._bad_run = 0
         self._good_run += 1
         if self._deadline is not None:
             self._deadline = now + self.timeout_s
-        if self.state == "no_data" or (self.state == "invalid" and self._good_run >= self.settings.valid_after):
-            self.state, self.reason = "valid", None
+        if self.state is LinkState.NO_DATA or (self.state is LinkState.INVALID
+                                               and self._good_run >= self.settings.valid_after):
+            self.state, self.reason = LinkState.VALID, None
         return True
 
-    def poll(self, now: float) -> str:
+    def poll(self, now: float) -> LinkState:
         """The state at `now`, after the timeout check."""
-        if self._deadline is not None and now > self._deadline and self.state != "invalid":
-            self.state, self.reason = "invalid", "timeout"
+        if self._deadline is not None and now > self._deadline and self.state is not LinkState.INVALID:
+            self.state, self.reason = LinkState.INVALID, Refusal.TIMEOUT
         return self.state

@@ -258,3 +258,46 @@ def bus_load_pct() -> dict:
 
     load = bus_load()
     return {"worst_case": round(float(load["bus_load_pct"]), 2)}
+
+
+def _codec_costs_us(repeats: int) -> dict[str, float]:
+    """One pass of `codec_us`: mean cost [us] of encode and decode per message."""
+    import time
+
+    from can_bridge import Codec, EcuFault, EcuState, Message
+
+    codec_tx, codec_rx = Codec(), Codec()
+    samples = {
+        Message.CLUTCH_CMD: {"ClutchCmd_Current": 612.3, "ClutchCmd_Tick": 123},
+        Message.CLUTCH_MEAS: {"ClutchMeas_Torque": 151.25, "ClutchMeas_Tick": 123},
+        Message.BENCH_TRUTH: {"Bench_TorqueTrue": 150.37, "Bench_PistonPos": 1.5e-3, "Bench_Tick": 123},
+        Message.STATUS: {"Status_State": EcuState.RUNNING, "Status_Trial": 7, "Status_Fault": EcuFault.NONE,
+                         "Status_DeadlineMisses": 0, "Status_RejectedCmds": 0},
+    }
+    result: dict[str, float] = {}
+    clock = time.perf_counter
+    for name, signals in samples.items():
+        encode = codec_tx.encode
+        t0 = clock()
+        for _ in range(repeats):
+            encode(name, signals)
+        result[f"encode.{name}"] = (clock() - t0) / repeats * 1e6
+        frames = [encode(name, signals) for _ in range(16)]
+        decode = codec_rx.decode
+        t0 = clock()
+        for i in range(repeats):
+            decode(frames[i & 15])
+        result[f"decode.{name}"] = (clock() - t0) / repeats * 1e6
+    return result
+
+
+@benchmark("codec_us")
+def codec_us() -> dict:
+    """Cost of one `Codec.encode` and one `Codec.decode` per message [us] (the
+    minimum of 3 passes of 5,000 each), and `tick`: the encode and decode of a
+    command, a measurement and a bench truth, one lockstep tick's frames."""
+    passes = [_codec_costs_us(5_000) for _ in range(3)]
+    best = {k: min(p[k] for p in passes) for k in passes[0]}
+    best["tick"] = sum(best[f"{op}.{m}"] for op in ("encode", "decode")
+                       for m in ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth"))
+    return {k: round(v, 2) for k, v in best.items()}

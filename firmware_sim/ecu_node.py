@@ -56,7 +56,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from can_bridge import Codec
-from can_bridge.supervision import MessageSupervisor, SupervisionSettings
+from can_bridge.messages import EcuFault, EcuState, Message, TrialRequest
+from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +67,8 @@ CMD_TIMEOUT_TICKS = 5
 #: lockstep: seconds without a valid TCU_ClutchCmd before the safe state (SPEC §8.3's 2 s)
 LOCKSTEP_CMD_TIMEOUT_S = 2.0
 
-CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
-                                  "TCU_TrialCtrl", "ECU_Status")
+CMD, MEAS, BENCH, CTRL, STATUS = (Message.CLUTCH_CMD, Message.CLUTCH_MEAS, Message.BENCH_TRUTH,
+                                  Message.TRIAL_CTRL, Message.STATUS)
 
 
 @dataclass
@@ -80,7 +81,8 @@ class EcuCounters:
     refused_starts: int = 0
     rejected_cmds: int = 0
     deadline_misses: int = 0
-    dropped_frames: Counter = field(default_factory=Counter)  # by decode status
+    dropped_frames: Counter = field(default_factory=Counter)  # by FrameStatus / Refusal
+    #: frames of TCU_ClutchCmd / TCU_TrialCtrl whose counter was not +1 on the last received one
     counter_jumps: int = 0
     safe_states: int = 0
     #: deadline misses of each trial done, in order
@@ -112,9 +114,9 @@ class EcuNode:
         self.Ts = float(plant.Ts)
         self.status_period_s = float(status_period_s)
         self.counters = EcuCounters()
-        self.state = "idle"
+        self.state = EcuState.IDLE
         self.trial = 0           # Status_Trial: 0 before the first trial, then the last one's
-        self.fault = "none"
+        self.fault = EcuFault.NONE
         self.n_ticks = 0
         self.next_tick = 0       # the tick the next lockstep command is for / the next real-time tick
         self.trial_misses = 0
@@ -139,7 +141,7 @@ class EcuNode:
     def next_deadline(self) -> float:
         """Clock time [s] by which `poll()` must run next."""
         t = self._next_status
-        if self.realtime and self.state == "running":
+        if self.realtime and self.state is EcuState.RUNNING:
             t = min(t, self._t0 + self.next_tick * self.Ts)
         return t
 
@@ -164,7 +166,7 @@ class EcuNode:
         on the clock, not on the bus, so ticks start on time."""
         while stop is None or not stop.is_set():
             wait = self.next_deadline() - self.clock.now()
-            if self.realtime and self.state == "running" and wait < 3e-4:
+            if self.realtime and self.state is EcuState.RUNNING and wait < 3e-4:
                 self.clock.sleep_until(self.next_deadline())
                 msg = self.bus.recv(timeout=0.0)
             else:
@@ -178,11 +180,12 @@ class EcuNode:
         """Do what the clock has made due: the command timeout, real-time ticks,
         the periodic status."""
         now = self.clock.now()
-        if self.state == "running" and self._sup_cmd.poll(now) == "invalid":
-            self._safe_state("cmd_timeout" if self._sup_cmd.reason == "timeout" else "cmd_invalid")
+        if self.state is EcuState.RUNNING and self._sup_cmd.poll(now) is LinkState.INVALID:
+            self._safe_state(EcuFault.CMD_TIMEOUT if self._sup_cmd.reason is Refusal.TIMEOUT
+                             else EcuFault.CMD_INVALID)
         if self.realtime:
             # 1 ns of slack: a tick due at t starts at t even when the clock's sum of steps rounds below it
-            while self.state == "running" and now >= self._t0 + self.next_tick * self.Ts - 1e-9:
+            while self.state is EcuState.RUNNING and now >= self._t0 + self.next_tick * self.Ts - 1e-9:
                 self._realtime_tick(now)
         if now >= self._next_status:
             self._send_status()
@@ -197,39 +200,41 @@ class EcuNode:
                 self.counters.dropped_frames[d.status] += 1
             return
         now = self.clock.now()
-        if d.status == "counter":
+        sup = self._sup_ctrl if d.name == CTRL else self._sup_cmd
+        accepted = sup.check(d, now)
+        if d.counter is not None and sup.counter.step not in (None, 1):
             self.counters.counter_jumps += 1
-        if d.name == CTRL:
-            if not self._sup_ctrl.check(d, now):
-                self.counters.dropped_frames[self._sup_ctrl.last_refusal] += 1
+        if sup is self._sup_ctrl:
+            if not accepted:
+                self.counters.dropped_frames[sup.last_refusal] += 1
                 return
             self._trial_ctrl(d.signals)
             return
-        if not self._sup_cmd.check(d, now):
-            self.counters.dropped_frames[self._sup_cmd.last_refusal] += 1
+        if not accepted:
+            self.counters.dropped_frames[sup.last_refusal] += 1
             self._reject()
-            if self.state == "running" and self._sup_cmd.state == "invalid":
-                self._safe_state("cmd_invalid")
+            if self.state is EcuState.RUNNING and sup.state is LinkState.INVALID:
+                self._safe_state(EcuFault.CMD_INVALID)
             return
         self._command(d.signals)
 
     def _trial_ctrl(self, s: dict) -> None:
         request = s.get("TrialCtrl_Request")
-        if request == "start":
+        if request == TrialRequest.START:
             n = int(s["TrialCtrl_Ticks"])
             if n < 1:
                 self.counters.refused_starts += 1
                 log.warning("start of trial %s with %d ticks refused", s["TrialCtrl_Trial"], n)
                 return
             self._start(int(s["TrialCtrl_Trial"]), n)
-        elif request == "abort":
+        elif request == TrialRequest.ABORT:
             self._pending = None
             self.current_ma = 0.0
-            if self.state != "safe_state":  # left only on a new start
-                self._set_state("idle")
-        elif request == "idle":
-            if self.state == "done":
-                self._set_state("idle")
+            if self.state is not EcuState.SAFE_STATE:  # left only on a new start
+                self._set_state(EcuState.IDLE)
+        elif request == TrialRequest.IDLE:
+            if self.state is EcuState.DONE:
+                self._set_state(EcuState.IDLE)
 
     def _start(self, trial: int, n_ticks: int) -> None:
         trial = max(trial, 1)  # the plant's noise streams are numbered from 1
@@ -240,23 +245,23 @@ class EcuNode:
         self._pending = None
         self.tick_lateness = []
         self._last_answer = None
-        self.fault = "none"
+        self.fault = EcuFault.NONE
         self._t0 = self.clock.now() + self.Ts
         self._sup_cmd.restart(self.clock.now())
         self.counters.trials_started += 1
         self.trial = trial
-        self.state = "running"
+        self.state = EcuState.RUNNING
         self._send_status()  # always: a restart of the same trial number is news too
 
     def _command(self, s: dict) -> None:
         current = float(s["ClutchCmd_Current"])
         tick_raw = int(s["ClutchCmd_Tick"])
-        if not self.realtime and self._last_answer is not None and self.state in ("running", "done") \
+        if not self.realtime and self._last_answer is not None and self.state in (EcuState.RUNNING, EcuState.DONE) \
                 and tick_raw == self._last_answer[0] % self._cmd_mod:
             self._reject()  # the TCU lost our answer and asks again: repeat it, apply nothing
             self._send_answer(*self._last_answer)
             return
-        if self.state != "running":
+        if self.state is not EcuState.RUNNING:
             self._reject()
             return
         if not self.realtime:
@@ -310,7 +315,7 @@ class EcuNode:
         if self.send_bench_truth:
             self.bus.send(self.codec.encode(BENCH, bench))
 
-    def _safe_state(self, reason: str) -> None:
+    def _safe_state(self, reason: EcuFault) -> None:
         """Clutch open (0 mA) at once; left only on a new start."""
         self.current_ma = 0.0
         self._pending = None
@@ -318,17 +323,17 @@ class EcuNode:
         self.fault = reason
         self.counters.safe_states += 1
         log.warning("trial %d: safe state (%s) at tick %d", self.trial, reason, self.next_tick)
-        self._set_state("safe_state")
+        self._set_state(EcuState.SAFE_STATE)
 
     def _finish(self) -> None:
         self.current_ma = 0.0
         self._sup_cmd.disarm()
         self.counters.trials_done += 1
         self.counters.misses_per_trial.append(self.trial_misses)
-        self._set_state("done")
+        self._set_state(EcuState.DONE)
 
     # ---- status ------------------------------------------------------------
-    def _set_state(self, state: str) -> None:
+    def _set_state(self, state: EcuState) -> None:
         if state != self.state:
             self.state = state
             self._send_status()

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from can_bridge import (
-    DBC_PATH, STATUSES, CanBridgeError, Codec, DbcError, Decoded, EncodeError, benchmark,
+    DBC_PATH, STATUSES, CanBridgeError, Codec, DbcError, Decoded, EncodeError,
     bus_load, crc8_autosar, e2e_crc, frame_bits_worst_case,
 )
 
@@ -201,7 +201,7 @@ def test_round_trip_every_message(name, db):
             elif s.name.endswith("_Tick"):
                 assert got == values[s.name] % 2 ** s.length
             elif s.choices or (s.scale == 1 and s.offset == 0):
-                assert got == values[s.name] and type(got) is type(values[s.name])
+                assert got == values[s.name] and isinstance(got, type(values[s.name]))  # a VAL_ member is a str
             else:
                 assert abs(got - values[s.name]) <= s.scale / 2 + 1e-9, s.name
                 assert isinstance(got, float)
@@ -326,9 +326,9 @@ def test_explicit_counter_is_sent_and_the_sequence_continues_from_it(codec):
     rx = Codec()
     assert rx.decode(codec.encode("TCU_ClutchCmd", CMD)).counter == 0
     d = rx.decode(codec.encode("TCU_ClutchCmd", {**CMD, "ClutchCmd_Counter": 9}))
-    assert (d.status, d.counter, d.counter_step) == ("counter", 9, 9)
+    assert (d.status, d.counter) == ("ok", 9)
     d = rx.decode(codec.encode("TCU_ClutchCmd", CMD))
-    assert (d.status, d.counter, d.counter_step) == ("ok", 10, 1)
+    assert (d.status, d.counter) == ("ok", 10)
 
 
 def test_explicit_crc_is_sent_as_given(codec):
@@ -337,30 +337,17 @@ def test_explicit_crc_is_sent_as_given(codec):
     assert Codec().decode(msg).status == "bad_crc"
 
 
-def test_receiver_counter_rule():
+def test_decode_keeps_no_counter_state():
+    # the counter is judged by the receiver's one state machine (can_bridge.supervision),
+    # not by the codec: a repeat, a jump and a late frame decode as what they say
     tx, rx = Codec(), Codec()
-
-    def send(counter=None):
-        signals = CMD if counter is None else {**CMD, "ClutchCmd_Counter": counter}
-        d = rx.decode(tx.encode("TCU_ClutchCmd", signals))
-        return d.status, d.counter, d.counter_step
-
-    assert send(13) == ("ok", 13, None)     # first frame: any counter
-    assert send() == ("ok", 14, 1)
-    assert send() == ("ok", 15, 1)
-    assert send() == ("ok", 0, 1)           # 15 -> 0 is in sequence
-    assert send(0) == ("counter", 0, 0)     # repeat
-    assert send() == ("ok", 1, 1)           # resynchronised on the repeat
-    assert send(5) == ("counter", 5, 4)     # jump: 3 frames lost
-    assert send() == ("ok", 6, 1)           # resynchronised on the jump
-    d = rx.decode(tx.encode("TCU_ClutchCmd", {**CMD, "ClutchCmd_Counter": 3}))
-    assert d.status == "counter" and not d.ok
-    assert d.signals["ClutchCmd_Current"] == pytest.approx(185.3)  # still decoded
-    rx.reset_rx("TCU_ClutchCmd")
-    assert send(11) == ("ok", 11, None)     # after a reset, a first frame again
+    frames = [tx.encode("TCU_ClutchCmd", {**CMD, "ClutchCmd_Counter": c}) for c in (13, 13, 5, 4)]
+    assert [(d.status, d.counter) for d in map(rx.decode, frames)] == \
+        [("ok", 13), ("ok", 13), ("ok", 5), ("ok", 4)]
+    assert rx.decode(frames[0]) == Codec().decode(frames[0])
 
 
-def test_bad_crc_gives_nothing_and_leaves_the_counter_state():
+def test_bad_crc_gives_nothing():
     tx, rx = Codec(), Codec()
     assert rx.decode(tx.encode("TCU_ClutchCmd", CMD)).ok            # counter 0
     good = tx.encode("TCU_ClutchCmd", CMD)                           # counter 1
@@ -368,10 +355,9 @@ def test_bad_crc_gives_nothing_and_leaves_the_counter_state():
         corrupt = bytearray(good.data)
         corrupt[bit // 8] ^= 1 << (bit % 8)
         d = rx.decode(frame(0x101, corrupt))
-        assert (d.status, d.signals, d.counter, d.counter_step, d.name) == \
-            ("bad_crc", {}, None, None, "TCU_ClutchCmd"), bit
+        assert (d.status, d.signals, d.counter, d.name) == ("bad_crc", {}, None, "TCU_ClutchCmd"), bit
     d = rx.decode(good)
-    assert (d.status, d.counter_step) == ("ok", 1)
+    assert (d.status, d.counter) == ("ok", 1)
 
 
 def test_frame_copied_onto_another_id_fails():
@@ -532,7 +518,7 @@ def test_random_frames_never_raise(frame_id, data, extended, remote, error):
                       is_remote_frame=remote, is_error_frame=error, dlc=len(data))
     d = rx.decode(msg)
     assert d.status in STATUSES
-    if d.status in ("ok", "counter", "out_of_range"):
+    if d.status in ("ok", "out_of_range"):
         name = d.name
         assert len(data) == LENGTH[name] and not (extended or remote or error)
         if name in DATA_ID:  # trusted only when its CRC really matches
@@ -636,9 +622,10 @@ def test_bus_load_figure():
     assert bus_load(bitrate=1_000_000)["bus_load_pct"] == pytest.approx(29.75)
 
 
-def test_benchmark_reports_every_message():
-    result = benchmark(repeats=50)
+def test_codec_benchmark_reports_every_message():
+    from clutch_ilc.benchmarks import _codec_costs_us  # the cost `clutch-ilc bench` reports
+
+    result = _codec_costs_us(repeats=50)
     for name in FRAME_ID:
         if name != "TCU_TrialCtrl":
-            assert result[f"encode_us.{name}"] > 0 and result[f"decode_us.{name}"] > 0
-    assert result["tick_us"] > 0
+            assert result[f"encode.{name}"] > 0 and result[f"decode.{name}"] > 0

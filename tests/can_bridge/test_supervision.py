@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from can_bridge import Codec
-from can_bridge.supervision import MessageSupervisor, SupervisionSettings
+from can_bridge.supervision import AliveCounter, LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
 MEAS = "ECU_ClutchMeas"
 
@@ -80,3 +80,51 @@ def test_timeout_is_a_multiple_of_the_cycle_from_the_last_accepted_frame():
     sup.restart(2.0)
     sup.disarm()
     assert sup.poll(99.0) == "no_data"
+
+
+# ---- the alive counter: the one counter state machine per received stream (SPEC §8.2)
+
+def test_alive_counter_first_frame_any_counter_then_plus_one():
+    c = AliveCounter(max_step=1)
+    assert c.check(13) is None and c.step is None          # first frame: any counter
+    assert c.check(14) is None and c.step == 1
+    assert c.check(15) is None
+    assert c.check(0) is None and c.last_accepted == 0     # 15 -> 0 is in sequence
+
+
+def test_alive_counter_repeat_and_jump_are_refused_by_their_own_reason():
+    c = AliveCounter(max_step=2)
+    c.check(4)
+    assert c.check(4) is Refusal.COUNTER_REPEATED and c.step == 0
+    assert c.check(6) is None                               # step 2: one frame lost, accepted
+    assert c.check(10) is Refusal.COUNTER_JUMP and c.step == 4
+    assert c.last_accepted == 6 and c.last_received == 10
+    assert c.check(11) is None                              # 10, 11 in sequence: resynchronised
+    assert c.check(1) is Refusal.COUNTER_JUMP               # 11 -> 1 wraps: a step of 6
+
+
+def test_alive_counter_judge_changes_nothing_and_reset_makes_a_first_frame():
+    c = AliveCounter(max_step=1)
+    c.check(2)
+    assert c.judge(2) is Refusal.COUNTER_REPEATED and c.judge(3) is None
+    assert (c.last_accepted, c.last_received) == (2, 2)
+    c.reset()
+    assert c.check(9) is None and c.step is None
+
+
+def test_a_frame_failing_its_checks_updates_no_counter():
+    f, sup = Frames(), MessageSupervisor(MEAS, None)
+    assert sup.check(f.make(counter=3), 0.0)
+    assert not sup.check(f.make(counter=4, corrupt=True), 0.0)
+    assert sup.last_refusal is Refusal.BAD_CRC
+    assert (sup.counter.last_accepted, sup.counter.last_received) == (3, 3)
+    assert sup.check(f.make(counter=4), 0.0)                # still the next one in sequence
+
+
+def test_every_refusal_of_a_frame_is_one_enum_and_states_are_enums():
+    f, sup = Frames(), MessageSupervisor(MEAS, None)
+    sup.check(f.make(counter=1), 0.0)
+    sup.check(f.make(counter=1), 0.0)
+    assert sup.last_refusal is Refusal.COUNTER_REPEATED and sup.state is LinkState.VALID
+    assert {r.value for r in Refusal} >= {"bad_crc", "bad_dlc", "out_of_range", "counter_jump",
+                                          "counter_repeated", "timeout"}

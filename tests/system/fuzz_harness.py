@@ -58,13 +58,14 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from can_bridge import STATUSES, Codec
+from can_bridge import STATUSES, Codec, Message
+from can_bridge.supervision import AliveCounter
 from can_bridge.clock import ManualClock
 from can_bridge.e2e import e2e_crc
 from can_bridge.virtual import FastVirtualBus
 
-CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
-                                  "TCU_TrialCtrl", "ECU_Status")
+CMD, MEAS, BENCH, CTRL, STATUS = (Message.CLUTCH_CMD, Message.CLUTCH_MEAS, Message.BENCH_TRUTH,
+                                  Message.TRIAL_CTRL, Message.STATUS)
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 #: kinds of frames and their weights
 KINDS = {
@@ -337,11 +338,14 @@ class FrameFactory:
 
 # ---- the codec part --------------------------------------------------------
 class CodecOracle:
-    """What `Codec.decode` must say about each frame, tracking counters itself."""
+    """What `Codec.decode` must say about each frame, and what the receiver's alive-counter
+    state machine (`can_bridge.supervision.AliveCounter`, one per stream, fed the frames
+    that pass every frame check) must say of its counter; tracks counters itself."""
 
     def __init__(self, layout: Layout):
         self.layout = layout
         self.last: dict[int, int] = {}
+        self.alive: dict[int, AliveCounter] = {}
         self.ranges = {}
         for m, _, _ in layout.by_id.values():
             for s in m.signals:
@@ -355,21 +359,24 @@ class CodecOracle:
             return
         if expect is None:  # passes the frame checks: counter, values
             m, data_id, _ = self.layout.by_id[msg.arbitration_id]
-            step = None
-            if data_id is not None:
-                counter = (int.from_bytes(msg.data, "little") >> self.layout.counter_start[msg.arbitration_id]) & 0xF
-                last = self.last.get(msg.arbitration_id)
-                self.last[msg.arbitration_id] = counter
-                step = None if last is None else (counter - last) & 0xF
-                if d.counter != counter or d.counter_step != step:
-                    report.violate("counter", f"decoded counter {d.counter} step {d.counter_step}, "
-                                              f"expected {counter} step {step}", msg)
             scaled = m.decode(bytes(msg.data), decode_choices=False, scaling=True)
             bad = tuple(s.name for s in m.signals
                         if not (self.ranges[(m.name, s.name)][0] <= scaled[s.name] <= self.ranges[(m.name, s.name)][1]))
+            if data_id is not None:
+                counter = (int.from_bytes(msg.data, "little") >> self.layout.counter_start[msg.arbitration_id]) & 0xF
+                if d.counter != counter:
+                    report.violate("counter", f"decoded counter {d.counter}, expected {counter}", msg)
+                if not bad:  # the receiver's state machine sees what passes the frame checks
+                    last = self.last.get(msg.arbitration_id)
+                    self.last[msg.arbitration_id] = counter
+                    step = None if last is None else (counter - last) & 0xF
+                    alive = self.alive.setdefault(msg.arbitration_id, AliveCounter())
+                    alive.check(d.counter)
+                    if alive.step != step:
+                        report.violate("counter", f"counter {d.counter}: step {alive.step}, expected {step}", msg)
             values = {s.name: (str(s.choices[scaled[s.name]]) if s.choices and scaled[s.name] in s.choices
                                else scaled[s.name]) for s in m.signals}
-            status = "counter" if step not in (None, 1) else ("out_of_range" if bad else "ok")
+            status = "out_of_range" if bad else "ok"
             if d.status != status:
                 report.violate("status", f"decoded {d.status}, expected {status}", msg)
             if d.out_of_range != bad:
@@ -488,7 +495,7 @@ class EcuHarness:
         self.bus = InboxBus()
         self.plant = SpyPlant(plant if plant is not None else make_plant(load_config(None)), self)
         self.node = (node_factory or EcuNode)(self.bus, self.plant, self.clock, realtime=realtime)
-        self.oracle_codec = Codec()   # decodes one frame on its own: reset_rx() before each
+        self.oracle_codec = Codec()   # decodes one frame on its own (decoding keeps no state)
         self.layout = Layout(self.oracle_codec)
         self.factory = FrameFactory(self.rng, self.layout)
         self.tcu_codec = Codec()      # the ECU's peer: its frames are in sequence, whatever the factory sends
@@ -501,7 +508,6 @@ class EcuHarness:
 
     # what a frame says on its own
     def alone(self, msg):
-        self.oracle_codec.reset_rx()
         return self.oracle_codec.decode(msg)
 
     def on_reset(self, n_ticks, trial) -> None:
@@ -526,7 +532,7 @@ class EcuHarness:
         c = float(current) if isinstance(current, (int, float, np.floating)) else math.nan
         if not (math.isfinite(c) and 0.0 <= c <= self.cmd_max):
             # an E2E-intact command whose value is outside the DBC range, accepted because its
-            # counter jumped (the codec's status says "counter" first): the bug of KNOWN_BUGS
+            # counter jumped (a codec that judged the counter before the range): a bug once in KNOWN_BUGS
             kind = "current_out_of_range" + ("_from_an_e2e_intact_frame" if c in self.intact_out_of_range else "")
             self.report.violate(kind, f"plant.step({current!r})", msg, status)
             return
