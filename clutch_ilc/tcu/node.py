@@ -33,20 +33,24 @@ for the metrics only; nothing of it reaches the observer or the law.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from can_bridge import Codec
-from can_bridge.supervision import MessageSupervisor, SupervisionSettings
-from clutch_ilc.errors import ClutchIlcError
+from can_bridge.messages import EcuFault, EcuState, Message, TrialRequest
+from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
-from clutch_ilc.learning.loop import TrialData, TrialDiscarded
+from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, TrialAborted
+from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, bridge, timing_stats
+
+__all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S",
+           "BusError", "BusTimeout", "BusTrial", "SampleBudget", "TcuNode",
+           "TrialAborted", "TrialTiming", "timing_stats"]
 
 log = logging.getLogger(__name__)
 
-CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
-                                  "TCU_TrialCtrl", "ECU_Status")
+CMD, MEAS, BENCH, CTRL, STATUS = (Message.CLUTCH_CMD, Message.CLUTCH_MEAS, Message.BENCH_TRUTH,
+                                  Message.TRIAL_CTRL, Message.STATUS)
 #: how long a lockstep TCU waits for an expected answer before giving up (SPEC §8.3)
 ANSWER_TIMEOUT_S = 2.0
 #: lockstep: resend a command whose answer did not come within this [s], at most MAX_RETRIES times
@@ -55,90 +59,8 @@ MAX_RETRIES = 3
 #: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
 MEAS_TIMEOUT_TICKS = 5
 
-
-class BusError(ClutchIlcError):
-    """The bus or the node on the other end did not do what SPEC §8 says."""
-
-
-class TrialAborted(BusError, TrialDiscarded):
-    """A trial given up on the bus (the ECU was told abort); `reason` is a short key."""
-
-
-class BusTimeout(TrialAborted, TimeoutError):
-    """No expected answer in time."""
-
-    def __init__(self, message: str, reason: str = "timeout"):
-        super().__init__(message, reason)
-
-
-@dataclass(frozen=True)
-class SampleBudget:
-    """How many bad ticks a trial may have and still be learned from.
-
-    A tick is bad when its measurement (or, where expected, its bench truth)
-    never came or failed its checks; each ECU deadline miss (a tick run on the
-    held current, real time) counts as one more.  A trial is kept when it has
-    at most `max_share` x N bad ticks (5 %: 20 of 400) and no two adjacent
-    ticks with a missing measurement, nor two with missing bench truth; its
-    missing samples are bridged by the mean of the two neighbours (the
-    neighbour at the ends).  Why so many: the laws low-pass the error (Q-filter,
-    50 Hz at 1 kHz) before they use it, so an isolated bridged sample moves
-    the update by a fraction of its own error, and a deadline miss replaces
-    u_k by u_(k-1) of a smooth profile.  At 1 % frame loss in both directions
-    a real-time trial has ~12 bad ticks on average, so ~1 % of trials are
-    discarded.
-    """
-
-    max_share: float = 0.05
-
-    def limit(self, n_ticks: int) -> int:
-        return int(self.max_share * n_ticks)
-
-
-def bridge(values: np.ndarray, bad: np.ndarray) -> None:
-    """Fill `values[bad]` in place: mean of the neighbours, the neighbour at the ends."""
-    n = values.shape[0]
-    for k in np.flatnonzero(bad):
-        left = values[k - 1] if k > 0 else values[k + 1]
-        right = values[k + 1] if k + 1 < n else values[k - 1]
-        values[k] = 0.5 * (left + right)
-
-
-@dataclass
-@dataclass
-class TrialTiming:
-    """What the timing report needs of one bus trial (see `timing_stats`)."""
-
-    arrival_s: np.ndarray
-    missing: int = 0
-    ecu_deadline_misses: int | None = None
-
-
-@dataclass
-class BusTrial(TrialData):
-    """One trial as the TCU saw it: the `TrialData` the learning loop takes
-    (bench truth NaN where the ECU sends none; chamber_pressure and spool_pos
-    NaN: not on the bus), plus, arrays shape (N,):
-
-    current [mA] (commanded); arrival_s [s] clock time at which each
-    measurement was handled (NaN if it never came); missing: measurements that
-    never came; ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of
-    the trial from its last `ECU_Status` (None if it sent none).
-    """
-
-    current: np.ndarray = None
-    arrival_s: np.ndarray = None
-    missing: int = 0
-    bad_ticks: int = 0
-    retries: int = 0
-    ecu_deadline_misses: int | None = None
-    ecu_rejected_cmds: int | None = None
-    has_bench_truth: bool = True
-    dropped_frames: dict = field(default_factory=dict)
-
-    @property
-    def timing(self) -> TrialTiming:
-        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses)
+_LEFT = {EcuState.IDLE: AbortReason.ECU_IDLE, EcuState.SAFE_STATE: AbortReason.ECU_SAFE_STATE,
+         EcuState.FAULT: AbortReason.ECU_FAULT}
 
 
 class TcuNode:
@@ -236,7 +158,7 @@ class TcuNode:
             if d.name == STATUS:
                 return d.signals
 
-    def _await_status(self, trial: int, states: tuple[str, ...]) -> dict:
+    def _await_status(self, trial: int, states: tuple[EcuState, ...]) -> dict:
         deadline = self.clock.now() + self.answer_timeout_s
         while True:
             d = self._next(deadline, f"ECU_Status {'/'.join(states)} for trial {trial}")
@@ -245,17 +167,20 @@ class TcuNode:
 
     def _check_status(self, trial: int, d) -> None:
         s = d.signals
-        if s["Status_State"] in ("idle", "safe_state", "fault") or s["Status_Trial"] != trial:
-            reason = f"ecu_{s['Status_State']}" + (f"_{s['Status_Fault']}" if s["Status_Fault"] != "none" else "")
-            raise TrialAborted(f"the ECU left trial {trial}: state {s['Status_State']}, trial "
-                                 f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
+        state = s["Status_State"]
+        reason = _LEFT.get(state)
+        if reason is None and s["Status_Trial"] != trial:
+            reason = AbortReason.ECU_OTHER_TRIAL
+        if reason is not None:
+            raise TrialAborted(f"the ECU left trial {trial}: state {state}, trial "
+                               f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
 
     # ---- a trial -----------------------------------------------------------
     def start_trial(self, trial: int, n_ticks: int) -> None:
         """Send `start` and wait for `running` of this trial; a start (or its
         answer) lost on the way is sent again after `retry_s`, `max_retries` times."""
         self._where = f"start of trial {trial}"
-        start = {"TrialCtrl_Request": "start", "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        start = {"TrialCtrl_Request": TrialRequest.START, "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
         self.bus.send(self.codec.encode(CTRL, start))
         deadline = self.clock.now() + self.answer_timeout_s
         retry_at, retries = self.clock.now() + self.retry_s, 0
@@ -266,11 +191,13 @@ class TcuNode:
                 retries += 1
                 self.bus.send(self.codec.encode(CTRL, start))
                 retry_at = self.clock.now() + self.retry_s
-            elif d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] == "running":
+            elif d.name == STATUS and d.signals["Status_Trial"] == trial and \
+                    d.signals["Status_State"] == EcuState.RUNNING:
                 return
 
     def abort(self, trial: int = 0) -> None:
-        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": "abort", "TrialCtrl_Trial": trial,
+        """Tell the ECU abort (0 mA, idle at once)."""
+        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": TrialRequest.ABORT, "TrialCtrl_Trial": trial,
                                                "TrialCtrl_Ticks": 0}))
 
     def run_trial(self, trial: int, current) -> BusTrial:
@@ -297,10 +224,10 @@ class TcuNode:
                 pass
             raise
         done = self.ecu_status if (self.ecu_status and self.ecu_status["Status_Trial"] == trial
-                                   and self.ecu_status["Status_State"] == "done") else None
+                                   and self.ecu_status["Status_State"] == EcuState.DONE) else None
         if done is None:
             self._where = f"end of trial {trial}"
-            done = self._await_status(trial, ("done",))
+            done = self._await_status(trial, (EcuState.DONE,))
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
@@ -317,10 +244,10 @@ class TcuNode:
         if out.bad_ticks > limit:
             raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
                                f"bench samples missing, {misses} deadline misses: more than the budget of "
-                               f"{limit} bad ticks", "bad_samples")
+                               f"{limit} bad ticks", AbortReason.BAD_SAMPLES)
         for bad in (meas_bad, bench_bad):
             if np.any(bad[1:] & bad[:-1]):
-                raise TrialAborted(f"trial {trial}: two adjacent samples missing", "adjacent_bad_samples")
+                raise TrialAborted(f"trial {trial}: two adjacent samples missing", AbortReason.ADJACENT_BAD_SAMPLES)
         if meas_bad.any():
             bridge(out.torque_meas, meas_bad)
         if out.has_bench_truth and bench_bad.any():
@@ -386,10 +313,12 @@ class TcuNode:
         while k_next < n:
             self._where = f"trial {trial}, tick {k_next} (real time)"
             now = self.clock.now()
-            if self._sup_meas.poll(now) == "invalid":
-                why = self._sup_meas.reason
-                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas {'timed out' if why == 'timeout' else 'invalid'} "
-                                   f"at tick {k_next}", f"meas_{why}")
+            if self._sup_meas.poll(now) is LinkState.INVALID:
+                if self._sup_meas.reason is Refusal.TIMEOUT:
+                    raise TrialAborted(f"trial {trial}: ECU_ClutchMeas timed out at tick {k_next}",
+                                       AbortReason.MEAS_TIMEOUT)
+                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas invalid ({self._sup_meas.reason}) "
+                                   f"at tick {k_next}", AbortReason.MEAS_INVALID)
             due = t_ref + (sent - k_ref + 0.5) * self.Ts
             if sent + 1 < n and now >= due - 1e-9:
                 sent += 1
@@ -429,7 +358,7 @@ class TcuNode:
                     out.torque_true[k] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[k] = d.signals["Bench_PistonPos"]
             elif d.name == STATUS:
-                if d.signals["Status_State"] == "done" and d.signals["Status_Trial"] == trial:
+                if d.signals["Status_State"] == EcuState.DONE and d.signals["Status_Trial"] == trial:
                     break
                 self._check_status(trial, d)
         # the bench truth of the last tick follows its measurement
@@ -441,32 +370,9 @@ class TcuNode:
                     out.torque_true[n - 1] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[n - 1] = d.signals["Bench_PistonPos"]
                     break
-                if d.name == STATUS and d.signals["Status_State"] == "done":
+                if d.name == STATUS and d.signals["Status_State"] == EcuState.DONE:
                     break
         for j in range(k_next, n):  # measurements lost at the very end
             out.missing += 1
             out.x_hat[j] = x
             x = step(u[j], last_y)
-
-
-def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
-    """Tick-period jitter of the measurements' arrival, over trials: |period - Ts|
-    per consecutive pair of ticks, median / p99 / max in ms; plus the ECU's
-    deadline misses and the samples that never came."""
-    dev = []
-    for tr in trials:
-        a = tr.arrival_s
-        ok = np.isfinite(a[1:]) & np.isfinite(a[:-1])
-        dev.append(np.abs(np.diff(a)[ok] - Ts))
-    dev = np.concatenate(dev) if dev else np.zeros(0)
-    misses = [tr.ecu_deadline_misses for tr in trials]
-    return {
-        "period_jitter_ms": {
-            "median": float(np.median(dev) * 1e3) if dev.size else None,
-            "p99": float(np.percentile(dev, 99) * 1e3) if dev.size else None,
-            "max": float(dev.max() * 1e3) if dev.size else None,
-        },
-        "deadline_misses": int(sum(m for m in misses if m is not None)) if any(m is not None for m in misses) else None,
-        "missing_samples": int(sum(tr.missing for tr in trials)),
-        "trials": len(trials),
-    }

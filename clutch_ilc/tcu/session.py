@@ -12,7 +12,8 @@ import threading
 
 from firmware_sim.ecu_node import EcuNode
 
-from clutch_ilc.tcu.node import BusTrial, TcuNode, TrialTiming, timing_stats
+from clutch_ilc.tcu.node import TcuNode
+from clutch_ilc.tcu.trial import BusTrial, TrialTiming, timing_stats
 
 
 class BusTrials:
@@ -33,7 +34,7 @@ class BusTrials:
         return bt
 
     def timing(self) -> dict:
-        """Jitter and deadline misses over every trial played (tcu_node.timing_stats)."""
+        """Jitter and deadline misses over every trial played (clutch_ilc.tcu.trial.timing_stats)."""
         return timing_stats(self.timings, self.tcu.Ts)
 
 
