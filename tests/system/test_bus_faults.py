@@ -6,23 +6,15 @@ node and a wait on the bus moves the clock one tick, so a real-time trial with
 faults is deterministic and the test does not depend on the machine's load."""
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
-from can_bridge.clock import ManualClock, MonotonicClock
-from can_bridge.faults import FaultyBus
-from can_bridge.virtual import FastVirtualBus
-from clutch_ilc.tcu.session import BusTrials
-from clutch_ilc.config.loader import load_config
-from clutch_ilc.config.factory import make_plant
+from can_bridge.clock import ManualClock
 from clutch_ilc.learning.loop import run_learning_on
-from clutch_ilc.learning.methods import build_method, shared_setup
-from clutch_ilc.tcu.node import TcuNode
-from firmware_sim.ecu_node import EcuNode
+from clutch_ilc.learning.methods import build_method
+from clutch_ilc.tcu.session import BusTrials
+from tests.conftest import NodePair
 
-_channels = itertools.count()
 FAULTS = {
     "drop": "drop=0.01,seed=1",
     "corrupt": "corrupt=0.01,seed=2",
@@ -32,16 +24,6 @@ FAULTS = {
     "mixed": "drop=0.005,corrupt=0.002,duplicate=0.002,reorder=0.002,delay_ms=2,delay=0.005,seed=6",
 }
 TRIALS = 6
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_config(None)
-
-
-@pytest.fixture(scope="module")
-def shared(cfg):
-    return shared_setup(cfg)
 
 
 class SpyLaw:
@@ -58,23 +40,16 @@ class SpyLaw:
 
 
 def learn(cfg, shared, *, realtime: bool, spec: str | None, trials: int = TRIALS):
-    ch = f"faults-{next(_channels)}"
-    clock = ManualClock() if realtime else MonotonicClock()
-    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
-    bus = FaultyBus(tcu_bus, spec, clock) if spec else tcu_bus
+    pair = NodePair(cfg, shared[1], realtime=realtime, clock=ManualClock() if realtime else None, spec=spec,
+                    tcu_kw={"answer_timeout_s": 0.5 if realtime else 2.0})
     try:
-        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=realtime)
-        ecu.poll()
-        tcu = TcuNode(bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=realtime, pump=ecu.service,
-                      answer_timeout_s=0.5 if realtime else 2.0)
-        tcu.wait_for_ecu(2.0)
         s = build_method(cfg, "proposed", shared=shared)
         law = SpyLaw(s.law)
-        res = run_learning_on(BusTrials(tcu), law, s.reference.torque, s.reference.piston_position, s.u0, trials)
-        return res, law, (bus.counts if spec else {}), ecu
+        res = run_learning_on(BusTrials(pair.tcu), law, s.reference.torque, s.reference.piston_position, s.u0,
+                              trials)
+        return res, law, pair.fault_counts, pair.ecu
     finally:
-        bus.shutdown()
-        ecu_bus.shutdown()
+        pair.close()
 
 
 @pytest.fixture(scope="module")
@@ -136,36 +111,38 @@ def test_realtime_heavy_loss_stops_the_run_rather_than_learning_from_it(cfg, sha
         learn(cfg, shared, realtime=True, spec="drop=0.03,seed=11", trials=3)
 
 
-def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, shared):
+def _cut_measurements_after(ecu, tick: int):
+    """The ECU's measurements stop after `tick` (its bench truth is off); undo with the returned function."""
+    real_send = ecu.bus.send
+
+    def ecu_send(msg, timeout=None):
+        if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > tick and cut[0]:
+            return
+        real_send(msg, timeout)
+
+    cut = [True]
+    ecu.bus.send = ecu_send
+    ecu.send_bench_truth = False
+
+    def restore():
+        cut[0] = False
+
+    return restore
+
+
+def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, node_pair):
     """MEAS_TIMEOUT_TICKS ticks without a valid ECU_ClutchMeas: abort sent, trial discarded."""
     from clutch_ilc.tcu.node import MEAS_TIMEOUT_TICKS, TrialAborted
 
-    ch = f"faults-{next(_channels)}"
-    clock = ManualClock()
-    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
-    try:
-        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=True)
-        ecu.poll()
-        tcu = TcuNode(tcu_bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=True, pump=ecu.service)
-        tcu.wait_for_ecu(1.0)
-        ecu.send_bench_truth = False
-        real_send = ecu.bus.send
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu, clock = pair.tcu, pair.ecu, pair.clock
+    _cut_measurements_after(ecu, 100)
+    with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
+        tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    assert exc.value.reason == "meas_timeout"
+    # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
+    late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
+    assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
+    ecu.service()
+    assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
 
-        def ecu_send(msg, timeout=None):  # the ECU's measurements stop after tick 100
-            if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > 100:
-                return
-            real_send(msg, timeout)
-
-        ecu.bus.send = ecu_send
-        tcu.expect_bench_truth = False
-        with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
-            tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
-        assert exc.value.reason == "meas_timeout"
-        # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
-        late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
-        assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
-        ecu.service()
-        assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
-    finally:
-        tcu_bus.shutdown()
-        ecu_bus.shutdown()

@@ -2,23 +2,19 @@
 interface, against the direct loop; real time at 1 kHz."""
 from __future__ import annotations
 
-import itertools
-
 import can
 import numpy as np
 import pytest
 
 from can_bridge.clock import MonotonicClock
 from can_bridge.virtual import FastVirtualBus
-from clutch_ilc.tcu.session import BusTrials, LocalEcu
-from clutch_ilc.config.loader import load_config
 from clutch_ilc.config.factory import make_plant
 from clutch_ilc.learning.loop import DirectTrials, run_learning_on
-from clutch_ilc.learning.methods import METHODS, build_method, shared_setup
+from clutch_ilc.learning.methods import METHODS, build_method
 from clutch_ilc.tcu.node import BusTimeout, SampleBudget, TcuNode
-from firmware_sim.ecu_node import EcuNode
+from clutch_ilc.tcu.session import BusTrials
+from tests.conftest import fresh_channel
 
-_channels = itertools.count()
 #: SPEC §8.3: lockstep = the direct loop up to the DBC's quantisation (y 0.05 N m,
 #: u 0.1 mA, bench torque 0.01 N m).  Measured over 30 trials of every method:
 #: |dMAX| <= 0.04 N m on the converging laws, <= 0.87 % of MAX on the diverging
@@ -26,45 +22,16 @@ _channels = itertools.count()
 ABS_NM, REL = 0.05, 0.02
 
 
-@pytest.fixture(scope="module")
-def cfg():
-    return load_config(None)
-
-
-@pytest.fixture(scope="module")
-def shared(cfg):
-    return shared_setup(cfg)
-
-
-class Rig:
-    def __init__(self, cfg, observer, realtime=False, bench=True, timeout_ticks=5, budget=SampleBudget()):
-        ch = f"bus-loop-{next(_channels)}"
-        self.buses = [FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)]
-        clock = MonotonicClock()
-        self.ecu = LocalEcu(EcuNode(self.buses[1], make_plant(cfg), clock, realtime=realtime,
-                                    send_bench_truth=bench, cmd_timeout_ticks=timeout_ticks)).start()
-        self.tcu = TcuNode(self.buses[0], clock, observer, Ts=cfg.trial.Ts, realtime=realtime,
-                           expect_bench_truth=bench, pump=self.ecu.pump, meas_timeout_ticks=timeout_ticks,
-                           budget=budget)
-        self.tcu.wait_for_ecu(2.0)
-
-    def close(self):
-        self.ecu.stop()
-        for b in self.buses:
-            b.shutdown()
-
-
 @pytest.fixture
-def rig_factory(cfg):
-    rigs = []
+def rig_factory(node_pair):
+    """Both nodes as the CLI runs them in one process (LocalEcu: the ECU in a thread in real time)."""
+    def make(observer, realtime=False, bench=True, timeout_ticks=5, budget=SampleBudget()):
+        return node_pair(observer, realtime=realtime, local=True,
+                         ecu_kw={"send_bench_truth": bench, "cmd_timeout_ticks": timeout_ticks},
+                         tcu_kw={"expect_bench_truth": bench, "meas_timeout_ticks": timeout_ticks,
+                                 "budget": budget})
 
-    def make(observer, **kw):
-        rigs.append(Rig(cfg, observer, **kw))
-        return rigs[-1]
-
-    yield make
-    for r in rigs:
-        r.close()
+    return make
 
 
 def test_per_tick_observer_equals_the_whole_trial_run(cfg, shared, rig_factory):
@@ -107,7 +74,7 @@ def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
     assert timing["missing_samples"] == 0  # the virtual bus loses nothing, late or not
     # what the TCU reports is the ECU's own count (a loaded machine makes misses, not lies)
     # (Status_DeadlineMisses saturates at 255 per trial; discarded trials are not in the TCU's report)
-    per_trial = rig.ecu.node.counters.misses_per_trial
+    per_trial = rig.ecu.counters.misses_per_trial
     if not res.discarded:
         assert timing["deadline_misses"] == sum(min(m, 255) for m in per_trial)
     assert j["median"] < 0.5  # the typical tick keeps its period (max and p99 depend on the machine)
@@ -124,7 +91,7 @@ def test_hil_mode_without_bench_truth(cfg, shared, rig_factory):
 
 
 def test_tcu_gives_up_without_an_answer_in_one_line(shared):
-    bus = FastVirtualBus(channel=f"silent-{next(_channels)}")
+    bus = FastVirtualBus(channel=fresh_channel("silent"))
     try:
         tcu = TcuNode(bus, MonotonicClock(), shared[1], Ts=1e-3, answer_timeout_s=0.2)
         with pytest.raises(BusTimeout, match=r"no ECU_Status .* within 0.2 s"):
@@ -136,7 +103,7 @@ def test_tcu_gives_up_without_an_answer_in_one_line(shared):
 
 
 def test_fast_virtual_bus_interoperates_with_python_cans_virtual_bus():
-    ch = f"interop-{next(_channels)}"
+    ch = fresh_channel("interop")
     fast, plain = FastVirtualBus(channel=ch), can.Bus(interface="virtual", channel=ch)
     try:
         msg = can.Message(arbitration_id=0x123, data=b"\x01\x02\x03", is_extended_id=False)
