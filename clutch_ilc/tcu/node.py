@@ -29,6 +29,11 @@ The observer runs one tick per measurement (`Observer.step`, the kernel a TCU
 runs); row k of the stored estimate is the a-priori estimate at t_k, the same
 convention as `Observer.run`.  The bench truth (`ECU_BenchTruth`) is stored
 for the metrics only; nothing of it reaches the observer or the law.
+
+A start is answered by `running` of its trial; when the ECU may still be in
+that trial (a retry after an abort), only a `running` that follows another
+status received after the start went out (the abort's `idle`, a safe state)
+is the answer: the queued `running` of the attempt before is not.
 """
 from __future__ import annotations
 
@@ -43,7 +48,7 @@ from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, Superv
 from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, TrialAborted
 from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, bridge, timing_stats
 
-__all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S",
+__all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S", "START_RETRY_S",
            "BusError", "BusTimeout", "BusTrial", "SampleBudget", "TcuNode",
            "TrialAborted", "TrialTiming", "timing_stats"]
 
@@ -56,6 +61,9 @@ ANSWER_TIMEOUT_S = 2.0
 #: lockstep: resend a command whose answer did not come within this [s], at most MAX_RETRIES times
 RETRY_S = 0.02
 MAX_RETRIES = 3
+#: resend a start whose answer did not come within this [s] (ten status periods: a start
+#: resent while its answer is only late would restart the trial the TCU already plays)
+START_RETRY_S = 0.1
 #: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
 MEAS_TIMEOUT_TICKS = 5
 
@@ -80,7 +88,8 @@ class TcuNode:
                  realtime: bool = False, expect_bench_truth: bool = True,
                  answer_timeout_s: float = ANSWER_TIMEOUT_S, pump=None,
                  budget: SampleBudget = SampleBudget(), retry_s: float = RETRY_S,
-                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS):
+                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS,
+                 start_retry_s: float = START_RETRY_S):
         self.bus, self.clock, self.observer = bus, clock, observer
         self.Ts = float(Ts)
         self.codec = codec if codec is not None else Codec()
@@ -89,6 +98,7 @@ class TcuNode:
         self.answer_timeout_s = float(answer_timeout_s)
         self.pump = pump
         self.budget, self.retry_s, self.max_retries = budget, float(retry_s), int(max_retries)
+        self.start_retry_s = float(start_retry_s)
         self._sup_meas = MessageSupervisor(MEAS, meas_timeout_ticks * self.Ts if realtime else None)
         self._sup_status = MessageSupervisor(STATUS, None, SupervisionSettings(max_counter_step=15))
         self.ecu_status: dict | None = None   # signals of the last valid ECU_Status
@@ -96,6 +106,7 @@ class TcuNode:
         self._meas_mod = self.codec.tick_modulus(MEAS)
         self._bench_mod = self.codec.tick_modulus(BENCH)
         self._where = "waiting for the ECU"
+        self._aborted_trial: int | None = None  # the trial last told abort (until a start is answered)
 
     # ---- receiving ---------------------------------------------------------
     def _recv(self, timeout: float):
@@ -177,26 +188,47 @@ class TcuNode:
 
     # ---- a trial -----------------------------------------------------------
     def start_trial(self, trial: int, n_ticks: int) -> None:
-        """Send `start` and wait for `running` of this trial; a start (or its
-        answer) lost on the way is sent again after `retry_s`, `max_retries` times."""
+        """Send `start` and wait for the ECU's answer to this start: `running` of `trial`.
+
+        When the ECU may still be in trial `trial` (this TCU told it abort,
+        or its last status says running that trial), a `running` counts only
+        after a status that is not `running` of `trial` came after the start
+        went out: the ECU's own `idle` on the abort, or its safe state.  A
+        `running` of the attempt before, still queued, is not an answer.
+        A start (or its answer) lost on the way is sent again after
+        `start_retry_s`, `max_retries` times; while no such status has come,
+        an abort goes first, so the ECU leaves the trial and shows it.
+        """
         self._where = f"start of trial {trial}"
         start = {"TrialCtrl_Request": TrialRequest.START, "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        last = self.ecu_status
+        left = not (self._aborted_trial == trial or (
+            last is not None and last["Status_Trial"] == trial and last["Status_State"] == EcuState.RUNNING))
         self.bus.send(self.codec.encode(CTRL, start))
-        deadline = self.clock.now() + self.answer_timeout_s
-        retry_at, retries = self.clock.now() + self.retry_s, 0
+        now = self.clock.now()
+        deadline = now + self.answer_timeout_s
+        retry_at, retries = now + self.start_retry_s, 0
         while True:
             d = self._next(deadline, f"ECU_Status running for trial {trial}",
                            quiet_until=retry_at if retries < self.max_retries else None)
             if d is None:
                 retries += 1
+                if not left:
+                    self.abort(trial)
                 self.bus.send(self.codec.encode(CTRL, start))
-                retry_at = self.clock.now() + self.retry_s
-            elif d.name == STATUS and d.signals["Status_Trial"] == trial and \
-                    d.signals["Status_State"] == EcuState.RUNNING:
-                return
+                retry_at = self.clock.now() + self.start_retry_s
+            elif d.name == STATUS:
+                s = d.signals
+                if s["Status_Trial"] == trial and s["Status_State"] == EcuState.RUNNING:
+                    if left:
+                        self._aborted_trial = None
+                        return
+                else:
+                    left = True  # the ECU is out of the trial: its next running answers our start
 
     def abort(self, trial: int = 0) -> None:
         """Tell the ECU abort (0 mA, idle at once)."""
+        self._aborted_trial = trial
         self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": TrialRequest.ABORT, "TrialCtrl_Trial": trial,
                                                "TrialCtrl_Ticks": 0}))
 

@@ -146,3 +146,46 @@ def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg
     ecu.service()
     assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
 
+
+def test_a_retry_after_a_meas_timeout_waits_for_the_answer_to_its_own_start(cfg, node_pair):
+    """Under load the ECU's periodic `running` of an aborted attempt is still queued when
+    the retry's start goes out; the retry must not take it for the answer and then find
+    the ECU idle (it handles the abort before the new start)."""
+    from clutch_ilc.tcu.node import TrialAborted
+
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu = pair.tcu, pair.ecu
+    restore = _cut_measurements_after(ecu, 100)
+    u = np.full(cfg.trial.n_ticks, 185.0)
+    with pytest.raises(TrialAborted) as exc:
+        tcu.run_trial(1, u)
+    assert exc.value.reason == "meas_timeout"
+    restore()
+    assert (ecu.state, ecu.trial) == ("running", 1)  # the abort is on the bus, not yet handled
+    ecu._send_status()                               # the stale status: running, trial 1
+    bt = tcu.run_trial(1, u)                         # the retry: before the fix, "the ECU left trial 1:
+    #                                                  state idle ... (trial 1, tick 0 (real time))"
+    # the cut measurements went out of the ECU's counter: the first one after them jumps and is
+    # refused, the next one resynchronises (one sample bridged)
+    assert bt.missing <= 1 and np.all(np.isfinite(bt.torque_meas))
+    assert (ecu.counters.trials_started, ecu.counters.trials_done) == (2, 1)
+
+
+def test_a_retry_whose_abort_was_lost_still_gets_its_own_answer(cfg, node_pair):
+    """The abort of the failed attempt never reached the ECU (still running trial 1): the
+    retry's start restarts the trial, but its `running` cannot be told from the old ones;
+    the TCU sends abort + start again and takes the `running` after the ECU's idle."""
+    from clutch_ilc.tcu.node import TrialAborted
+
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu = pair.tcu, pair.ecu
+    restore = _cut_measurements_after(ecu, 100)
+    u = np.full(cfg.trial.n_ticks, 185.0)
+    with pytest.raises(TrialAborted):
+        tcu.run_trial(1, u)
+    restore()
+    while ecu.bus.recv(timeout=0.0) is not None:  # the abort (and the last commands), lost
+        pass
+    bt = tcu.run_trial(1, u)
+    assert bt.missing == 0 and ecu.counters.trials_done == 1
+
