@@ -36,3 +36,7 @@ class BusTimeout(TrialAborted, TimeoutError):
     def __init__(self, message: str, reason: AbortReason = AbortReason.TIMEOUT):
         super().__init__(message, reason)
 
+
+class ModeMismatch(BusError):
+    """The ECU runs in the other mode (lockstep vs real time): no trial can work,
+    so the run stops with one line saying so."""

@@ -34,6 +34,14 @@ A start is answered by `running` of its trial; when the ECU may still be in
 that trial (a retry after an abort), only a `running` that follows another
 status received after the start went out (the abort's `idle`, a safe state)
 is the answer: the queued `running` of the attempt before is not.
+
+The ECU's mode shows in its behaviour (SPEC §8.3): in lockstep it answers
+only commands, in real time it streams measurements on its clock.  A
+lockstep TCU listens `MODE_PROBE_TICKS` ticks before its first command of a
+node's first trial: a measurement then means a real-time ECU.  A real-time
+TCU checks the measurement of tick `MODE_CHECK_TICK`: an ECU on its 1 kHz
+clock cannot send it before (tick + 1) Ts after the start; one that does
+answers commands (lockstep).  Either raises `ModeMismatch`, one line.
 """
 from __future__ import annotations
 
@@ -45,11 +53,11 @@ from can_bridge import Codec
 from can_bridge.messages import EcuFault, EcuState, Message, TrialRequest
 from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
-from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, TrialAborted
+from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, ModeMismatch, TrialAborted
 from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, bridge, timing_stats
 
 __all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S", "START_RETRY_S",
-           "BusError", "BusTimeout", "BusTrial", "SampleBudget", "TcuNode",
+           "BusError", "BusTimeout", "BusTrial", "ModeMismatch", "SampleBudget", "TcuNode",
            "TrialAborted", "TrialTiming", "timing_stats"]
 
 log = logging.getLogger(__name__)
@@ -66,6 +74,10 @@ MAX_RETRIES = 3
 START_RETRY_S = 0.1
 #: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
 MEAS_TIMEOUT_TICKS = 5
+#: lockstep: ticks the TCU listens before its first command to a node (a real-time ECU streams)
+MODE_PROBE_TICKS = 3
+#: real time: the tick whose measurement's arrival tells a 1 kHz ECU from a lockstep one
+MODE_CHECK_TICK = 20
 
 _LEFT = {EcuState.IDLE: AbortReason.ECU_IDLE, EcuState.SAFE_STATE: AbortReason.ECU_SAFE_STATE,
          EcuState.FAULT: AbortReason.ECU_FAULT}
@@ -107,6 +119,8 @@ class TcuNode:
         self._bench_mod = self.codec.tick_modulus(BENCH)
         self._where = "waiting for the ECU"
         self._aborted_trial: int | None = None  # the trial last told abort (until a start is answered)
+        self._start_sent_at = 0.0               # clock time the first start of this attempt went out
+        self._mode_probed = False               # lockstep: the first trial listened for a streaming ECU
 
     # ---- receiving ---------------------------------------------------------
     def _recv(self, timeout: float):
@@ -205,7 +219,7 @@ class TcuNode:
         left = not (self._aborted_trial == trial or (
             last is not None and last["Status_Trial"] == trial and last["Status_State"] == EcuState.RUNNING))
         self.bus.send(self.codec.encode(CTRL, start))
-        now = self.clock.now()
+        now = self._start_sent_at = self.clock.now()
         deadline = now + self.answer_timeout_s
         retry_at, retries = now + self.start_retry_s, 0
         while True:
@@ -286,12 +300,31 @@ class TcuNode:
             bridge(out.torque_true, bench_bad)
             bridge(out.piston_pos, bench_bad)
 
+    def _probe_for_streaming(self, trial: int) -> None:
+        """Lockstep, before the first command to this node: listen `MODE_PROBE_TICKS`
+        ticks; a measurement now answers no command, so the ECU runs on its clock."""
+        self._mode_probed = True
+        self._where = f"trial {trial}, before tick 0"
+        until = self.clock.now() + MODE_PROBE_TICKS * self.Ts
+        while True:
+            d = self._next(until + self.answer_timeout_s, "ECU frame", quiet_until=until)
+            if d is None:
+                return
+            if d.name == MEAS:
+                raise ModeMismatch("the ECU sends measurements before any command (it runs in real time) "
+                                   "but this TCU runs in lockstep: run both nodes in real time "
+                                   "(--realtime) or both in lockstep")
+            if d.name == STATUS:
+                self._check_status(trial, d)
+
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         send, enc, step, pump = self.bus.send, self.codec.encode, self.observer.step, self.pump
         x = np.array(self.observer.x_hat0, dtype=float)
         bench = self.expect_bench_truth
         mmod, bmod = self._meas_mod, self._bench_mod
         last_y = np.nan
+        if not self._mode_probed:
+            self._probe_for_streaming(trial)
         for k in range(u.shape[0]):
             self._where = f"trial {trial}, tick {k}"
             cmd = {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}
@@ -342,6 +375,7 @@ class TcuNode:
         # j is due half a tick before: on the measurement of tick j-1, or by the clock if
         # that measurement is lost or late (both nodes run on the clock, SPEC §8.3)
         t_ref, k_ref = self.clock.now(), -1
+        mode_checked = False
         while k_next < n:
             self._where = f"trial {trial}, tick {k_next} (real time)"
             now = self.clock.now()
@@ -371,6 +405,14 @@ class TcuNode:
                 out.torque_meas[k] = y
                 out.arrival_s[k] = t_ref = self.clock.now()
                 k_ref = k
+                if k >= MODE_CHECK_TICK and not mode_checked:
+                    mode_checked = True
+                    # the ECU's tick k starts (k + 1) Ts after it got the start, at the earliest
+                    if t_ref - self._start_sent_at < 0.5 * (k + 1) * self.Ts:
+                        raise ModeMismatch(
+                            f"the ECU sent the measurement of tick {k} {(t_ref - self._start_sent_at) * 1e3:.2f} ms "
+                            f"after the start, faster than its 1 kHz clock allows (it runs in lockstep) but this "
+                            "TCU runs in real time: run both nodes in real time (--realtime) or both in lockstep")
                 if sent < k + 1 < n:
                     sent = k + 1
                     send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))

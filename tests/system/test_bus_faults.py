@@ -189,3 +189,23 @@ def test_a_retry_whose_abort_was_lost_still_gets_its_own_answer(cfg, node_pair):
     bt = tcu.run_trial(1, u)
     assert bt.missing == 0 and ecu.counters.trials_done == 1
 
+
+@pytest.mark.parametrize("tcu_realtime", [True, False], ids=["tcu_realtime-ecu_lockstep", "tcu_lockstep-ecu_realtime"])
+def test_a_mode_mismatch_is_said_in_one_line(cfg, node_pair, tcu_realtime):
+    from clutch_ilc.tcu.node import ModeMismatch
+
+    pair = node_pair(realtime=tcu_realtime, ecu_realtime=not tcu_realtime, clock=ManualClock())
+    with pytest.raises(ModeMismatch) as exc:
+        pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    text = str(exc.value)
+    assert "\n" not in text and "lockstep" in text and "real time" in text
+    assert ("this TCU runs in real time" if tcu_realtime else "this TCU runs in lockstep") in text
+    pair.ecu.service()
+    assert pair.ecu.state == "idle" and pair.ecu.current_ma == 0.0  # told abort
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_matching_modes_raise_no_mismatch(cfg, node_pair, realtime):
+    pair = node_pair(realtime=realtime, clock=ManualClock())
+    bt = pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    assert bt.missing == 0
