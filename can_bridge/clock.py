@@ -20,8 +20,8 @@ class MonotonicClock:
     """The wall clock: `time.perf_counter()`.
 
     `sleep_until` sleeps the OS for all but the last `spin_s` seconds and then
-    spins.  An OS sleep alone is late by 50-100 us here (a tenth of a 1 kHz
-    tick); spinning is more punctual but holds the GIL, which starves a TCU
+    spins.  An OS sleep alone returns late (tens of microseconds idle, more
+    under load); spinning is more punctual but holds the GIL, which starves a TCU
     thread in the same process, so the default is not to spin (0).
     """
 

@@ -1,4 +1,4 @@
-"""Fault injection on the bus (issue 8): a `can.BusABC` wrapper that drops,
+"""Fault injection on the bus: a `can.BusABC` wrapper that drops,
 corrupts, delays, duplicates and reorders the frames a node sends and
 receives, reproducibly, for tests and bench rehearsals.
 

@@ -1,8 +1,8 @@
 """python-can's in-process `virtual` interface, with a cheaper frame copy.
 
 `VirtualBus.send` (python-can 4.x) hands every receiver a `copy.deepcopy` of
-the message: 13.5 us of its 19.6 us per frame here, a third of a lockstep tick
-with three frames.  `FastVirtualBus` is the same class with `send` copying the
+the message, most of its cost per frame (`clutch-ilc bench`, lockstep_ticks_per_s,
+compares the two).  `FastVirtualBus` is the same class with `send` copying the
 frame's fields directly (the payload is copied as `bytearray`, so no receiver
 shares a buffer with the sender).  It joins the same channels as every plain
 `can.Bus(interface="virtual")` in the process (python-can's own channel

@@ -1,4 +1,4 @@
-"""Fault injection (issue 8, can_bridge.faults): the `--inject` text, each
+"""Fault injection (can_bridge.faults): the `--inject` text, each
 fault alone frame by frame on a test-owned clock, replayed draw by draw from
 the documented streams, and a lockstep trial through faults that either
 completes or ends in a BusError, never another exception and never a hang."""

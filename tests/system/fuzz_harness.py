@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Fuzz the bus (issue 8): the codec's decoder and both nodes receive random
+"""Fuzz the bus: the codec's decoder and both nodes receive random
 and mutated frames; no exception may escape and no invalid value may reach the
 plant or the controller.
 

@@ -1,4 +1,4 @@
-"""Fuzzing the bus (issue 8): the codec's decoder and both nodes get random and
+"""Fuzzing the bus: the codec's decoder and both nodes get random and
 mutated frames (tests/system/fuzz_harness.py: wrong IDs, extended IDs, DLC 0..15 and
 mismatched, random payloads, forged CRCs, bit flips of valid frames, replays,
 remote, error and FD frames): no exception escapes, no invalid value reaches
