@@ -50,11 +50,11 @@ import logging
 import numpy as np
 
 from can_bridge import Codec
-from can_bridge.messages import EcuFault, EcuState, Message, TrialRequest
+from can_bridge.messages import EcuState, Message, TrialRequest
 from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
 from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, ModeMismatch, TrialAborted
-from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, bridge, timing_stats
+from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, timing_stats
 
 __all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S", "START_RETRY_S",
            "BusError", "BusTimeout", "BusTrial", "ModeMismatch", "SampleBudget", "TcuNode",
@@ -277,28 +277,8 @@ class TcuNode:
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
-        self._apply_budget(trial, out)
+        self.budget.apply(trial, out)
         return out
-
-    def _apply_budget(self, trial: int, out: BusTrial) -> None:
-        """Keep the trial (bridging its few bad samples) or raise TrialAborted."""
-        meas_bad = ~np.isfinite(out.torque_meas)
-        bench_bad = ~np.isfinite(out.torque_true) if out.has_bench_truth else np.zeros_like(meas_bad)
-        misses = out.ecu_deadline_misses or 0
-        out.bad_ticks = int((meas_bad | bench_bad).sum()) + misses
-        limit = self.budget.limit(out.torque_meas.shape[0])
-        if out.bad_ticks > limit:
-            raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
-                               f"bench samples missing, {misses} deadline misses: more than the budget of "
-                               f"{limit} bad ticks", AbortReason.BAD_SAMPLES)
-        for bad in (meas_bad, bench_bad):
-            if np.any(bad[1:] & bad[:-1]):
-                raise TrialAborted(f"trial {trial}: two adjacent samples missing", AbortReason.ADJACENT_BAD_SAMPLES)
-        if meas_bad.any():
-            bridge(out.torque_meas, meas_bad)
-        if out.has_bench_truth and bench_bad.any():
-            bridge(out.torque_true, bench_bad)
-            bridge(out.piston_pos, bench_bad)
 
     def _probe_for_streaming(self, trial: int) -> None:
         """Lockstep, before the first command to this node: listen `MODE_PROBE_TICKS`

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from clutch_ilc.learning.loop import TrialData
+from clutch_ilc.tcu.errors import AbortReason, TrialAborted
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,27 @@ class SampleBudget:
 
     def limit(self, n_ticks: int) -> int:
         return int(self.max_share * n_ticks)
+
+    def apply(self, trial: int, out: "BusTrial") -> None:
+        """Keep trial `trial` (`out`, bridging its few bad samples in place; sets
+        `out.bad_ticks`) or raise TrialAborted."""
+        meas_bad = ~np.isfinite(out.torque_meas)
+        bench_bad = ~np.isfinite(out.torque_true) if out.has_bench_truth else np.zeros_like(meas_bad)
+        misses = out.ecu_deadline_misses or 0
+        out.bad_ticks = int((meas_bad | bench_bad).sum()) + misses
+        limit = self.limit(out.torque_meas.shape[0])
+        if out.bad_ticks > limit:
+            raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
+                               f"bench samples missing, {misses} deadline misses: more than the budget of "
+                               f"{limit} bad ticks", AbortReason.BAD_SAMPLES)
+        for bad in (meas_bad, bench_bad):
+            if np.any(bad[1:] & bad[:-1]):
+                raise TrialAborted(f"trial {trial}: two adjacent samples missing", AbortReason.ADJACENT_BAD_SAMPLES)
+        if meas_bad.any():
+            bridge(out.torque_meas, meas_bad)
+        if out.has_bench_truth and bench_bad.any():
+            bridge(out.torque_true, bench_bad)
+            bridge(out.piston_pos, bench_bad)
 
 
 def bridge(values: np.ndarray, bad: np.ndarray) -> None:
