@@ -201,7 +201,7 @@ def test_realtime_ticks_on_the_clock_count_deadline_misses(rig):
     assert (s["Status_State"], s["Status_DeadlineMisses"]) == ("done", 2)
 
 
-# ---- supervision and the safe state (issue 8) ----
+# ---- supervision and the safe state ----
 
 from firmware_sim.ecu_node import CMD_TIMEOUT_TICKS, LOCKSTEP_CMD_TIMEOUT_S  # noqa: E402
 
@@ -295,3 +295,33 @@ def test_lockstep_repeats_the_answer_to_a_resent_command(rig):
     assert values(again) == values(first)
     assert again[0][1]["ClutchMeas_Counter"] == (first[0][1]["ClutchMeas_Counter"] + 1) % 16
     assert rig.plant.tick_index == tick_before and node.next_tick == 1 and node.trial_rejected == 1
+
+
+def test_the_ecu_counts_jumps_and_refuses_frames_by_one_counter_state(rig):
+    """One alive-counter state machine per received stream: a frame that fails its checks
+    (here an E2E-intact command out of the DBC range) is not taken into it, so the next
+    frame is judged, and counted, against the last frame that passed."""
+    from can_bridge.e2e import e2e_crc
+
+    node = rig.make()
+    start(rig, node, ticks=10)
+    for counter, tick in ((0, 0), (1, 1)):
+        rig.send("TCU_ClutchCmd", ClutchCmd_Current=185.0, ClutchCmd_Tick=tick, ClutchCmd_Counter=counter)
+        node.service()
+    good = rig.codec.encode("TCU_ClutchCmd", {"ClutchCmd_Current": 185.0, "ClutchCmd_Tick": 2,
+                                               "ClutchCmd_Counter": 2})
+    packed = int.from_bytes(good.data, "little") | (16000 << 12)  # raw current 1600.0 mA > 1200
+    data = bytearray(packed.to_bytes(4, "little"))
+    data[0] = e2e_crc(rig.codec.data_id("TCU_ClutchCmd"), bytes(data[1:]))
+    good.data = data
+    rig.tcu_bus.send(good)
+    node.service()
+    assert node.counters.dropped_frames["out_of_range"] == 1 and node.counters.counter_jumps == 0
+    rig.send("TCU_ClutchCmd", ClutchCmd_Current=185.0, ClutchCmd_Tick=2, ClutchCmd_Counter=3)
+    node.service()
+    # 1 -> 3: one frame lost as far as the counter knows, accepted (step 2) and counted as a jump
+    assert node.next_tick == 3 and node.counters.counter_jumps == 1
+    rig.send("TCU_ClutchCmd", ClutchCmd_Current=185.0, ClutchCmd_Tick=3, ClutchCmd_Counter=7)
+    node.service()
+    assert node.next_tick == 3 and node.counters.dropped_frames["counter_jump"] == 1
+    assert node.counters.counter_jumps == 2
