@@ -8,6 +8,7 @@ the buses in.
 """
 from __future__ import annotations
 
+import sys
 import threading
 
 from firmware_sim.ecu_node import EcuNode
@@ -38,13 +39,21 @@ class BusTrials:
         return timing_stats(self.timings, self.tcu.Ts)
 
 
+#: the GIL's switch interval while a real-time ECU thread serves [s]: a fifth of a tick
+REALTIME_SWITCH_INTERVAL_S = 2e-4
+
+
 class LocalEcu:
     """The ECU node in this process, on its own bus.
 
     Lockstep: no thread; `pump` (the ECU's `service`) is what the TCU calls
     before each wait, so a run is single-threaded and deterministic.
     Real time: the node serves from a daemon thread on the wall clock until
-    `stop()`.
+    `stop()`.  Two threads of one interpreter hand the GIL over every
+    `sys.getswitchinterval()` (5 ms by default), as long as the 5-tick
+    reaction times of both nodes: while the ECU thread serves, the interval
+    is `REALTIME_SWITCH_INTERVAL_S`, so a busy TCU thread (or a busy ECU
+    thread) holds the other up a fraction of a tick, not five.
     """
 
     def __init__(self, node: EcuNode):
@@ -59,6 +68,8 @@ class LocalEcu:
 
     def start(self) -> "LocalEcu":
         if self.node.realtime and self._thread is None:
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
             self._thread = threading.Thread(target=self._serve, name="clutch-ecu", daemon=True)
             self._thread.start()
         else:
@@ -76,3 +87,4 @@ class LocalEcu:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+            sys.setswitchinterval(self._switch_interval)

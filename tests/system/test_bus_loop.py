@@ -117,3 +117,16 @@ def test_fast_virtual_bus_interoperates_with_python_cans_virtual_bus():
     finally:
         fast.shutdown()
         plain.shutdown()
+
+
+def test_a_local_realtime_ecu_shortens_the_gils_switch_interval_while_it_serves(node_pair):
+    import sys
+
+    from clutch_ilc.tcu.session import REALTIME_SWITCH_INTERVAL_S
+
+    before = sys.getswitchinterval()
+    pair = node_pair(realtime=True, local=True)
+    assert REALTIME_SWITCH_INTERVAL_S < before
+    assert sys.getswitchinterval() == pytest.approx(REALTIME_SWITCH_INTERVAL_S)
+    pair.local.stop()
+    assert sys.getswitchinterval() == pytest.approx(before)
