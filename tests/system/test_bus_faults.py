@@ -1,4 +1,4 @@
-"""Learning through bus faults (issue 8): every fault kind alone and mixed, in
+"""Learning through bus faults: every fault kind alone and mixed, in
 lockstep and in real time, injected on the TCU's frames (both directions).
 
 Real time runs here on a `ManualClock`, single-threaded: the TCU pumps the ECU
