@@ -13,8 +13,14 @@ import threading
 
 from firmware_sim.ecu_node import EcuNode
 
-from clutch_ilc.tcu.node import TcuNode
+from clutch_ilc.tcu.node import TcuNode, TrialAborted
 from clutch_ilc.tcu.trial import BusTrial, TrialTiming, timing_stats
+
+
+#: real time: the pause before the n-th retry of a discarded trial is
+#: RETRY_PAUSE_S * 2**(n - 1) [s], at most RETRY_PAUSE_MAX_S
+RETRY_PAUSE_S = 0.1
+RETRY_PAUSE_MAX_S = 1.0
 
 
 class BusTrials:
@@ -22,15 +28,31 @@ class BusTrials:
     and returns its `BusTrial` (a `TrialData`).
 
     Keeps every trial's timing (arrival of the measurements, the ECU's
-    deadline misses) for `timing()`.
+    deadline misses) for `timing()`.  In real time a trial given up
+    (`TrialAborted`, which the learning loop records and repeats) is retried
+    after a pause that doubles with each failure in a row (`RETRY_PAUSE_S`),
+    so a burst of load on the machine can pass instead of failing the
+    retries as well; `retry_pauses_s` lists the pauses taken.
     """
 
     def __init__(self, tcu: TcuNode):
         self.tcu = tcu
         self.timings: list[TrialTiming] = []
+        self.retry_pauses_s: list[float] = []
+        self._failed: tuple[int, int] | None = None  # (trial, failures in a row)
 
     def run_trial(self, trial: int, current) -> BusTrial:
-        bt = self.tcu.run_trial(trial, current)
+        if self.tcu.realtime and self._failed is not None and self._failed[0] == trial:
+            pause = min(RETRY_PAUSE_S * 2 ** (self._failed[1] - 1), RETRY_PAUSE_MAX_S)
+            self.retry_pauses_s.append(pause)
+            self.tcu.clock.sleep_until(self.tcu.clock.now() + pause)
+        try:
+            bt = self.tcu.run_trial(trial, current)
+        except TrialAborted:
+            n = self._failed[1] + 1 if self._failed is not None and self._failed[0] == trial else 1
+            self._failed = (trial, n)
+            raise
+        self._failed = None
         self.timings.append(bt.timing)
         return bt
 

@@ -209,3 +209,31 @@ def test_matching_modes_raise_no_mismatch(cfg, node_pair, realtime):
     pair = node_pair(realtime=realtime, clock=ManualClock())
     bt = pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
     assert bt.missing == 0
+
+
+def test_realtime_retries_pause_longer_after_each_failure_in_a_row():
+    from clutch_ilc.tcu.node import TrialAborted
+    from clutch_ilc.tcu.session import RETRY_PAUSE_MAX_S, BusTrials
+
+    class FlakyTcu:  # gives trial 1 up three times, then plays it
+        realtime, Ts = True, 1e-3
+
+        def __init__(self):
+            self.clock, self.starts = ManualClock(), []
+
+        def run_trial(self, trial, current):
+            self.starts.append((trial, self.clock.now()))
+            if len(self.starts) <= 3:
+                raise TrialAborted(f"trial {trial}: test", "meas_timeout")
+            return type("Bt", (), {"timing": None})()
+
+    tcu = FlakyTcu()
+    source = BusTrials(tcu)
+    for _ in range(3):
+        with pytest.raises(TrialAborted):
+            source.run_trial(1, None)
+    source.run_trial(1, None)
+    source.run_trial(2, None)  # a new trial starts at once
+    assert source.retry_pauses_s == [0.1, 0.2, 0.4] and max(source.retry_pauses_s) <= RETRY_PAUSE_MAX_S
+    times = [t for _, t in tcu.starts]
+    np.testing.assert_allclose(np.diff(times), [0.1, 0.2, 0.4, 0.0])
