@@ -74,8 +74,9 @@ MAX_RETRIES = 3
 START_RETRY_S = 0.1
 #: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
 MEAS_TIMEOUT_TICKS = 5
-#: lockstep: ticks the TCU listens before its first command to a node (a real-time ECU streams)
-MODE_PROBE_TICKS = 3
+#: lockstep: ticks the TCU listens before its first command to a node (a real-time ECU
+#: streams): once per node, long enough for a slow transport's first frame
+MODE_PROBE_TICKS = 20
 #: real time: the tick whose measurement's arrival tells a 1 kHz ECU from a lockstep one
 MODE_CHECK_TICK = 20
 
@@ -179,14 +180,14 @@ class TcuNode:
         deadline = self.clock.now() + timeout_s
         self._where = "waiting for the ECU"
         while True:
-            d = self._next(deadline, "ECU_Status")
+            d = self._next(deadline, STATUS)
             if d.name == STATUS:
                 return d.signals
 
     def _await_status(self, trial: int, states: tuple[EcuState, ...]) -> dict:
         deadline = self.clock.now() + self.answer_timeout_s
         while True:
-            d = self._next(deadline, f"ECU_Status {'/'.join(states)} for trial {trial}")
+            d = self._next(deadline, f"{STATUS} {'/'.join(states)} for trial {trial}")
             if d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] in states:
                 return d.signals
 
@@ -223,7 +224,7 @@ class TcuNode:
         deadline = now + self.answer_timeout_s
         retry_at, retries = now + self.start_retry_s, 0
         while True:
-            d = self._next(deadline, f"ECU_Status running for trial {trial}",
+            d = self._next(deadline, f"{STATUS} {EcuState.RUNNING} for trial {trial}",
                            quiet_until=retry_at if retries < self.max_retries else None)
             if d is None:
                 retries += 1
@@ -316,7 +317,7 @@ class TcuNode:
             retries = 0
             got_meas, got_bench = False, not bench
             while not (got_meas and got_bench):
-                d = self._next(deadline, "ECU_BenchTruth" if got_meas else "ECU_ClutchMeas", quiet_until=retry_at)
+                d = self._next(deadline, BENCH if got_meas else MEAS, quiet_until=retry_at)
                 if d is None:  # the answer is late: ask again, or give the tick up
                     if retries >= self.max_retries:
                         break
@@ -361,16 +362,16 @@ class TcuNode:
             now = self.clock.now()
             if self._sup_meas.poll(now) is LinkState.INVALID:
                 if self._sup_meas.reason is Refusal.TIMEOUT:
-                    raise TrialAborted(f"trial {trial}: ECU_ClutchMeas timed out at tick {k_next}",
+                    raise TrialAborted(f"trial {trial}: {MEAS} timed out at tick {k_next}",
                                        AbortReason.MEAS_TIMEOUT)
-                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas invalid ({self._sup_meas.reason}) "
+                raise TrialAborted(f"trial {trial}: {MEAS} invalid ({self._sup_meas.reason}) "
                                    f"at tick {k_next}", AbortReason.MEAS_INVALID)
             due = t_ref + (sent - k_ref + 0.5) * self.Ts
             if sent + 1 < n and now >= due - 1e-9:
                 sent += 1
                 send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
                 continue
-            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas",
+            d = self._next(now + self.answer_timeout_s, MEAS,
                            quiet_until=min(now + self.Ts, due) if sent + 1 < n else now + self.Ts)
             if d is None:  # nothing for a while: the clock may have made a command due
                 continue
@@ -419,7 +420,7 @@ class TcuNode:
         if self.expect_bench_truth and not np.isfinite(out.torque_true[n - 1]):
             deadline = self.clock.now() + self.answer_timeout_s
             while True:
-                d = self._next(deadline, "ECU_BenchTruth of the last tick")
+                d = self._next(deadline, f"{BENCH} of the last tick")
                 if d.name == BENCH and d.signals["Bench_Tick"] == (n - 1) % bmod:
                     out.torque_true[n - 1] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[n - 1] = d.signals["Bench_PistonPos"]
