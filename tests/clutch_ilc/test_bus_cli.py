@@ -182,6 +182,18 @@ def test_ecu_in_a_second_process_gives_the_in_process_result(tmp_path, remote_se
     assert a["methods"]["proposed"]["rmse_nm"] == b["methods"]["proposed"]["rmse_nm"]
 
 
+def test_a_lockstep_tcu_against_a_real_time_ecu_says_so_in_one_line(tmp_path, remote_server):
+    ecu = subprocess.Popen(CLI + ["ecu", "--realtime", "--interface", "remote", "--channel", remote_server],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    try:
+        proc = run_cli(["learn", "--iterations", "3", "--out", "run", "--no-plots", "--quiet",
+                        "--interface", "remote", "--channel", remote_server, "--ecu-wait", "20"], tmp_path)
+    finally:
+        _stop(ecu)
+    line = one_line_error(proc)
+    assert "runs in real time" in line and "this TCU runs in lockstep" in line
+
+
 def test_ecu_command_stops_cleanly_on_sigint(tmp_path):
     ecu = subprocess.Popen(CLI + ["ecu", "--interface", "virtual", "--channel", "alone"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
