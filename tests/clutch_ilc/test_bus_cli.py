@@ -182,6 +182,7 @@ def test_ecu_in_a_second_process_gives_the_in_process_result(tmp_path, remote_se
     assert a["methods"]["proposed"]["rmse_nm"] == b["methods"]["proposed"]["rmse_nm"]
 
 
+@pytest.mark.slow
 def test_a_lockstep_tcu_against_a_real_time_ecu_says_so_in_one_line(tmp_path, remote_server):
     ecu = subprocess.Popen(CLI + ["ecu", "--realtime", "--interface", "remote", "--channel", remote_server],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
