@@ -29,116 +29,59 @@ The observer runs one tick per measurement (`Observer.step`, the kernel a TCU
 runs); row k of the stored estimate is the a-priori estimate at t_k, the same
 convention as `Observer.run`.  The bench truth (`ECU_BenchTruth`) is stored
 for the metrics only; nothing of it reaches the observer or the law.
+
+A start is answered by `running` of its trial; when the ECU may still be in
+that trial (a retry after an abort), only a `running` that follows another
+status received after the start went out (the abort's `idle`, a safe state)
+is the answer: the queued `running` of the attempt before is not.
+
+The ECU's mode shows in its behaviour (SPEC §8.3): in lockstep it answers
+only commands, in real time it streams measurements on its clock.  A
+lockstep TCU listens `MODE_PROBE_TICKS` ticks before its first command of a
+node's first trial: a measurement then means a real-time ECU.  A real-time
+TCU checks the measurement of tick `MODE_CHECK_TICK`: an ECU on its 1 kHz
+clock cannot send it before (tick + 1) Ts after the start; one that does
+answers commands (lockstep).  Either raises `ModeMismatch`, one line.
 """
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from can_bridge import Codec
-from can_bridge.supervision import MessageSupervisor, SupervisionSettings
-from clutch_ilc.errors import ClutchIlcError
+from can_bridge.messages import EcuState, Message, TrialRequest
+from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
-from clutch_ilc.learning.loop import TrialData, TrialDiscarded
+from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, ModeMismatch, TrialAborted
+from clutch_ilc.tcu.trial import BusTrial, SampleBudget, TrialTiming, timing_stats
+
+__all__ = ["ANSWER_TIMEOUT_S", "MAX_RETRIES", "MEAS_TIMEOUT_TICKS", "RETRY_S", "START_RETRY_S",
+           "BusError", "BusTimeout", "BusTrial", "ModeMismatch", "SampleBudget", "TcuNode",
+           "TrialAborted", "TrialTiming", "timing_stats"]
 
 log = logging.getLogger(__name__)
 
-CMD, MEAS, BENCH, CTRL, STATUS = ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
-                                  "TCU_TrialCtrl", "ECU_Status")
+CMD, MEAS, BENCH, CTRL, STATUS = (Message.CLUTCH_CMD, Message.CLUTCH_MEAS, Message.BENCH_TRUTH,
+                                  Message.TRIAL_CTRL, Message.STATUS)
 #: how long a lockstep TCU waits for an expected answer before giving up (SPEC §8.3)
 ANSWER_TIMEOUT_S = 2.0
 #: lockstep: resend a command whose answer did not come within this [s], at most MAX_RETRIES times
 RETRY_S = 0.02
 MAX_RETRIES = 3
+#: resend a start whose answer did not come within this [s] (ten status periods: a start
+#: resent while its answer is only late would restart the trial the TCU already plays)
+START_RETRY_S = 0.1
 #: real time: ticks without a valid ECU_ClutchMeas before the TCU aborts the trial
 MEAS_TIMEOUT_TICKS = 5
+#: lockstep: ticks the TCU listens before its first command to a node (a real-time ECU
+#: streams): once per node, long enough for a slow transport's first frame
+MODE_PROBE_TICKS = 20
+#: real time: the tick whose measurement's arrival tells a 1 kHz ECU from a lockstep one
+MODE_CHECK_TICK = 20
 
-
-class BusError(ClutchIlcError):
-    """The bus or the node on the other end did not do what SPEC §8 says."""
-
-
-class TrialAborted(BusError, TrialDiscarded):
-    """A trial given up on the bus (the ECU was told abort); `reason` is a short key."""
-
-
-class BusTimeout(TrialAborted, TimeoutError):
-    """No expected answer in time."""
-
-    def __init__(self, message: str, reason: str = "timeout"):
-        super().__init__(message, reason)
-
-
-@dataclass(frozen=True)
-class SampleBudget:
-    """How many bad ticks a trial may have and still be learned from.
-
-    A tick is bad when its measurement (or, where expected, its bench truth)
-    never came or failed its checks; each ECU deadline miss (a tick run on the
-    held current, real time) counts as one more.  A trial is kept when it has
-    at most `max_share` x N bad ticks (5 %: 20 of 400) and no two adjacent
-    ticks with a missing measurement, nor two with missing bench truth; its
-    missing samples are bridged by the mean of the two neighbours (the
-    neighbour at the ends).  Why so many: the laws low-pass the error (Q-filter,
-    50 Hz at 1 kHz) before they use it, so an isolated bridged sample moves
-    the update by a fraction of its own error, and a deadline miss replaces
-    u_k by u_(k-1) of a smooth profile.  At 1 % frame loss in both directions
-    a real-time trial has ~12 bad ticks on average, so ~1 % of trials are
-    discarded.
-    """
-
-    max_share: float = 0.05
-
-    def limit(self, n_ticks: int) -> int:
-        return int(self.max_share * n_ticks)
-
-
-def bridge(values: np.ndarray, bad: np.ndarray) -> None:
-    """Fill `values[bad]` in place: mean of the neighbours, the neighbour at the ends."""
-    n = values.shape[0]
-    for k in np.flatnonzero(bad):
-        left = values[k - 1] if k > 0 else values[k + 1]
-        right = values[k + 1] if k + 1 < n else values[k - 1]
-        values[k] = 0.5 * (left + right)
-
-
-@dataclass
-@dataclass
-class TrialTiming:
-    """What the timing report needs of one bus trial (see `timing_stats`)."""
-
-    arrival_s: np.ndarray
-    missing: int = 0
-    ecu_deadline_misses: int | None = None
-
-
-@dataclass
-class BusTrial(TrialData):
-    """One trial as the TCU saw it: the `TrialData` the learning loop takes
-    (bench truth NaN where the ECU sends none; chamber_pressure and spool_pos
-    NaN: not on the bus), plus, arrays shape (N,):
-
-    current [mA] (commanded); arrival_s [s] clock time at which each
-    measurement was handled (NaN if it never came); missing: measurements that
-    never came; ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of
-    the trial from its last `ECU_Status` (None if it sent none).
-    """
-
-    current: np.ndarray = None
-    arrival_s: np.ndarray = None
-    missing: int = 0
-    bad_ticks: int = 0
-    retries: int = 0
-    ecu_deadline_misses: int | None = None
-    ecu_rejected_cmds: int | None = None
-    has_bench_truth: bool = True
-    dropped_frames: dict = field(default_factory=dict)
-
-    @property
-    def timing(self) -> TrialTiming:
-        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses)
+_LEFT = {EcuState.IDLE: AbortReason.ECU_IDLE, EcuState.SAFE_STATE: AbortReason.ECU_SAFE_STATE,
+         EcuState.FAULT: AbortReason.ECU_FAULT}
 
 
 class TcuNode:
@@ -158,7 +101,8 @@ class TcuNode:
                  realtime: bool = False, expect_bench_truth: bool = True,
                  answer_timeout_s: float = ANSWER_TIMEOUT_S, pump=None,
                  budget: SampleBudget = SampleBudget(), retry_s: float = RETRY_S,
-                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS):
+                 max_retries: int = MAX_RETRIES, meas_timeout_ticks: int = MEAS_TIMEOUT_TICKS,
+                 start_retry_s: float = START_RETRY_S):
         self.bus, self.clock, self.observer = bus, clock, observer
         self.Ts = float(Ts)
         self.codec = codec if codec is not None else Codec()
@@ -167,6 +111,7 @@ class TcuNode:
         self.answer_timeout_s = float(answer_timeout_s)
         self.pump = pump
         self.budget, self.retry_s, self.max_retries = budget, float(retry_s), int(max_retries)
+        self.start_retry_s = float(start_retry_s)
         self._sup_meas = MessageSupervisor(MEAS, meas_timeout_ticks * self.Ts if realtime else None)
         self._sup_status = MessageSupervisor(STATUS, None, SupervisionSettings(max_counter_step=15))
         self.ecu_status: dict | None = None   # signals of the last valid ECU_Status
@@ -174,6 +119,9 @@ class TcuNode:
         self._meas_mod = self.codec.tick_modulus(MEAS)
         self._bench_mod = self.codec.tick_modulus(BENCH)
         self._where = "waiting for the ECU"
+        self._aborted_trial: int | None = None  # the trial last told abort (until a start is answered)
+        self._start_sent_at = 0.0               # clock time the first start of this attempt went out
+        self._mode_probed = False               # lockstep: the first trial listened for a streaming ECU
 
     # ---- receiving ---------------------------------------------------------
     def _recv(self, timeout: float):
@@ -232,45 +180,71 @@ class TcuNode:
         deadline = self.clock.now() + timeout_s
         self._where = "waiting for the ECU"
         while True:
-            d = self._next(deadline, "ECU_Status")
+            d = self._next(deadline, STATUS)
             if d.name == STATUS:
                 return d.signals
 
-    def _await_status(self, trial: int, states: tuple[str, ...]) -> dict:
+    def _await_status(self, trial: int, states: tuple[EcuState, ...]) -> dict:
         deadline = self.clock.now() + self.answer_timeout_s
         while True:
-            d = self._next(deadline, f"ECU_Status {'/'.join(states)} for trial {trial}")
+            d = self._next(deadline, f"{STATUS} {'/'.join(states)} for trial {trial}")
             if d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] in states:
                 return d.signals
 
     def _check_status(self, trial: int, d) -> None:
         s = d.signals
-        if s["Status_State"] in ("idle", "safe_state", "fault") or s["Status_Trial"] != trial:
-            reason = f"ecu_{s['Status_State']}" + (f"_{s['Status_Fault']}" if s["Status_Fault"] != "none" else "")
-            raise TrialAborted(f"the ECU left trial {trial}: state {s['Status_State']}, trial "
-                                 f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
+        state = s["Status_State"]
+        reason = _LEFT.get(state)
+        if reason is None and s["Status_Trial"] != trial:
+            reason = AbortReason.ECU_OTHER_TRIAL
+        if reason is not None:
+            raise TrialAborted(f"the ECU left trial {trial}: state {state}, trial "
+                               f"{s['Status_Trial']}, fault {s['Status_Fault']} ({self._where})", reason)
 
     # ---- a trial -----------------------------------------------------------
     def start_trial(self, trial: int, n_ticks: int) -> None:
-        """Send `start` and wait for `running` of this trial; a start (or its
-        answer) lost on the way is sent again after `retry_s`, `max_retries` times."""
+        """Send `start` and wait for the ECU's answer to this start: `running` of `trial`.
+
+        When the ECU may still be in trial `trial` (this TCU told it abort,
+        or its last status says running that trial), a `running` counts only
+        after a status that is not `running` of `trial` came after the start
+        went out: the ECU's own `idle` on the abort, or its safe state.  A
+        `running` of the attempt before, still queued, is not an answer.
+        A start (or its answer) lost on the way is sent again after
+        `start_retry_s`, `max_retries` times; while no such status has come,
+        an abort goes first, so the ECU leaves the trial and shows it.
+        """
         self._where = f"start of trial {trial}"
-        start = {"TrialCtrl_Request": "start", "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        start = {"TrialCtrl_Request": TrialRequest.START, "TrialCtrl_Trial": trial, "TrialCtrl_Ticks": n_ticks}
+        last = self.ecu_status
+        left = not (self._aborted_trial == trial or (
+            last is not None and last["Status_Trial"] == trial and last["Status_State"] == EcuState.RUNNING))
         self.bus.send(self.codec.encode(CTRL, start))
-        deadline = self.clock.now() + self.answer_timeout_s
-        retry_at, retries = self.clock.now() + self.retry_s, 0
+        now = self._start_sent_at = self.clock.now()
+        deadline = now + self.answer_timeout_s
+        retry_at, retries = now + self.start_retry_s, 0
         while True:
-            d = self._next(deadline, f"ECU_Status running for trial {trial}",
+            d = self._next(deadline, f"{STATUS} {EcuState.RUNNING} for trial {trial}",
                            quiet_until=retry_at if retries < self.max_retries else None)
             if d is None:
                 retries += 1
+                if not left:
+                    self.abort(trial)
                 self.bus.send(self.codec.encode(CTRL, start))
-                retry_at = self.clock.now() + self.retry_s
-            elif d.name == STATUS and d.signals["Status_Trial"] == trial and d.signals["Status_State"] == "running":
-                return
+                retry_at = self.clock.now() + self.start_retry_s
+            elif d.name == STATUS:
+                s = d.signals
+                if s["Status_Trial"] == trial and s["Status_State"] == EcuState.RUNNING:
+                    if left:
+                        self._aborted_trial = None
+                        return
+                else:
+                    left = True  # the ECU is out of the trial: its next running answers our start
 
     def abort(self, trial: int = 0) -> None:
-        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": "abort", "TrialCtrl_Trial": trial,
+        """Tell the ECU abort (0 mA, idle at once)."""
+        self._aborted_trial = trial
+        self.bus.send(self.codec.encode(CTRL, {"TrialCtrl_Request": TrialRequest.ABORT, "TrialCtrl_Trial": trial,
                                                "TrialCtrl_Ticks": 0}))
 
     def run_trial(self, trial: int, current) -> BusTrial:
@@ -297,35 +271,32 @@ class TcuNode:
                 pass
             raise
         done = self.ecu_status if (self.ecu_status and self.ecu_status["Status_Trial"] == trial
-                                   and self.ecu_status["Status_State"] == "done") else None
+                                   and self.ecu_status["Status_State"] == EcuState.DONE) else None
         if done is None:
             self._where = f"end of trial {trial}"
-            done = self._await_status(trial, ("done",))
+            done = self._await_status(trial, (EcuState.DONE,))
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
-        self._apply_budget(trial, out)
+        self.budget.apply(trial, out)
         return out
 
-    def _apply_budget(self, trial: int, out: BusTrial) -> None:
-        """Keep the trial (bridging its few bad samples) or raise TrialAborted."""
-        meas_bad = ~np.isfinite(out.torque_meas)
-        bench_bad = ~np.isfinite(out.torque_true) if out.has_bench_truth else np.zeros_like(meas_bad)
-        misses = out.ecu_deadline_misses or 0
-        out.bad_ticks = int((meas_bad | bench_bad).sum()) + misses
-        limit = self.budget.limit(out.torque_meas.shape[0])
-        if out.bad_ticks > limit:
-            raise TrialAborted(f"trial {trial}: {int(meas_bad.sum())} measurements and {int(bench_bad.sum())} "
-                               f"bench samples missing, {misses} deadline misses: more than the budget of "
-                               f"{limit} bad ticks", "bad_samples")
-        for bad in (meas_bad, bench_bad):
-            if np.any(bad[1:] & bad[:-1]):
-                raise TrialAborted(f"trial {trial}: two adjacent samples missing", "adjacent_bad_samples")
-        if meas_bad.any():
-            bridge(out.torque_meas, meas_bad)
-        if out.has_bench_truth and bench_bad.any():
-            bridge(out.torque_true, bench_bad)
-            bridge(out.piston_pos, bench_bad)
+    def _probe_for_streaming(self, trial: int) -> None:
+        """Lockstep, before the first command to this node: listen `MODE_PROBE_TICKS`
+        ticks; a measurement now answers no command, so the ECU runs on its clock."""
+        self._mode_probed = True
+        self._where = f"trial {trial}, before tick 0"
+        until = self.clock.now() + MODE_PROBE_TICKS * self.Ts
+        while True:
+            d = self._next(until + self.answer_timeout_s, "ECU frame", quiet_until=until)
+            if d is None:
+                return
+            if d.name == MEAS:
+                raise ModeMismatch("the ECU sends measurements before any command (it runs in real time) "
+                                   "but this TCU runs in lockstep: run both nodes in real time "
+                                   "(--realtime) or both in lockstep")
+            if d.name == STATUS:
+                self._check_status(trial, d)
 
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         send, enc, step, pump = self.bus.send, self.codec.encode, self.observer.step, self.pump
@@ -333,6 +304,8 @@ class TcuNode:
         bench = self.expect_bench_truth
         mmod, bmod = self._meas_mod, self._bench_mod
         last_y = np.nan
+        if not self._mode_probed:
+            self._probe_for_streaming(trial)
         for k in range(u.shape[0]):
             self._where = f"trial {trial}, tick {k}"
             cmd = {"ClutchCmd_Current": u[k], "ClutchCmd_Tick": k}
@@ -344,7 +317,7 @@ class TcuNode:
             retries = 0
             got_meas, got_bench = False, not bench
             while not (got_meas and got_bench):
-                d = self._next(deadline, "ECU_BenchTruth" if got_meas else "ECU_ClutchMeas", quiet_until=retry_at)
+                d = self._next(deadline, BENCH if got_meas else MEAS, quiet_until=retry_at)
                 if d is None:  # the answer is late: ask again, or give the tick up
                     if retries >= self.max_retries:
                         break
@@ -383,19 +356,22 @@ class TcuNode:
         # j is due half a tick before: on the measurement of tick j-1, or by the clock if
         # that measurement is lost or late (both nodes run on the clock, SPEC §8.3)
         t_ref, k_ref = self.clock.now(), -1
+        mode_checked = False
         while k_next < n:
             self._where = f"trial {trial}, tick {k_next} (real time)"
             now = self.clock.now()
-            if self._sup_meas.poll(now) == "invalid":
-                why = self._sup_meas.reason
-                raise TrialAborted(f"trial {trial}: ECU_ClutchMeas {'timed out' if why == 'timeout' else 'invalid'} "
-                                   f"at tick {k_next}", f"meas_{why}")
+            if self._sup_meas.poll(now) is LinkState.INVALID:
+                if self._sup_meas.reason is Refusal.TIMEOUT:
+                    raise TrialAborted(f"trial {trial}: {MEAS} timed out at tick {k_next}",
+                                       AbortReason.MEAS_TIMEOUT)
+                raise TrialAborted(f"trial {trial}: {MEAS} invalid ({self._sup_meas.reason}) "
+                                   f"at tick {k_next}", AbortReason.MEAS_INVALID)
             due = t_ref + (sent - k_ref + 0.5) * self.Ts
             if sent + 1 < n and now >= due - 1e-9:
                 sent += 1
                 send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
                 continue
-            d = self._next(now + self.answer_timeout_s, "ECU_ClutchMeas",
+            d = self._next(now + self.answer_timeout_s, MEAS,
                            quiet_until=min(now + self.Ts, due) if sent + 1 < n else now + self.Ts)
             if d is None:  # nothing for a while: the clock may have made a command due
                 continue
@@ -410,6 +386,14 @@ class TcuNode:
                 out.torque_meas[k] = y
                 out.arrival_s[k] = t_ref = self.clock.now()
                 k_ref = k
+                if k >= MODE_CHECK_TICK and not mode_checked:
+                    mode_checked = True
+                    # the ECU's tick k starts (k + 1) Ts after it got the start, at the earliest
+                    if t_ref - self._start_sent_at < 0.5 * (k + 1) * self.Ts:
+                        raise ModeMismatch(
+                            f"the ECU sent the measurement of tick {k} {(t_ref - self._start_sent_at) * 1e3:.2f} ms "
+                            f"after the start, faster than its 1 kHz clock allows (it runs in lockstep) but this "
+                            "TCU runs in real time: run both nodes in real time (--realtime) or both in lockstep")
                 if sent < k + 1 < n:
                     sent = k + 1
                     send(enc(CMD, {"ClutchCmd_Current": u[sent], "ClutchCmd_Tick": sent}))
@@ -429,44 +413,21 @@ class TcuNode:
                     out.torque_true[k] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[k] = d.signals["Bench_PistonPos"]
             elif d.name == STATUS:
-                if d.signals["Status_State"] == "done" and d.signals["Status_Trial"] == trial:
+                if d.signals["Status_State"] == EcuState.DONE and d.signals["Status_Trial"] == trial:
                     break
                 self._check_status(trial, d)
         # the bench truth of the last tick follows its measurement
         if self.expect_bench_truth and not np.isfinite(out.torque_true[n - 1]):
             deadline = self.clock.now() + self.answer_timeout_s
             while True:
-                d = self._next(deadline, "ECU_BenchTruth of the last tick")
+                d = self._next(deadline, f"{BENCH} of the last tick")
                 if d.name == BENCH and d.signals["Bench_Tick"] == (n - 1) % bmod:
                     out.torque_true[n - 1] = d.signals["Bench_TorqueTrue"]
                     out.piston_pos[n - 1] = d.signals["Bench_PistonPos"]
                     break
-                if d.name == STATUS and d.signals["Status_State"] == "done":
+                if d.name == STATUS and d.signals["Status_State"] == EcuState.DONE:
                     break
         for j in range(k_next, n):  # measurements lost at the very end
             out.missing += 1
             out.x_hat[j] = x
             x = step(u[j], last_y)
-
-
-def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
-    """Tick-period jitter of the measurements' arrival, over trials: |period - Ts|
-    per consecutive pair of ticks, median / p99 / max in ms; plus the ECU's
-    deadline misses and the samples that never came."""
-    dev = []
-    for tr in trials:
-        a = tr.arrival_s
-        ok = np.isfinite(a[1:]) & np.isfinite(a[:-1])
-        dev.append(np.abs(np.diff(a)[ok] - Ts))
-    dev = np.concatenate(dev) if dev else np.zeros(0)
-    misses = [tr.ecu_deadline_misses for tr in trials]
-    return {
-        "period_jitter_ms": {
-            "median": float(np.median(dev) * 1e3) if dev.size else None,
-            "p99": float(np.percentile(dev, 99) * 1e3) if dev.size else None,
-            "max": float(dev.max() * 1e3) if dev.size else None,
-        },
-        "deadline_misses": int(sum(m for m in misses if m is not None)) if any(m is not None for m in misses) else None,
-        "missing_samples": int(sum(tr.missing for tr in trials)),
-        "trials": len(trials),
-    }

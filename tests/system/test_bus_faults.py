@@ -1,4 +1,4 @@
-"""Learning through bus faults (issue 8): every fault kind alone and mixed, in
+"""Learning through bus faults: every fault kind alone and mixed, in
 lockstep and in real time, injected on the TCU's frames (both directions).
 
 Real time runs here on a `ManualClock`, single-threaded: the TCU pumps the ECU
@@ -6,23 +6,15 @@ node and a wait on the bus moves the clock one tick, so a real-time trial with
 faults is deterministic and the test does not depend on the machine's load."""
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
-from can_bridge.clock import ManualClock, MonotonicClock
-from can_bridge.faults import FaultyBus
-from can_bridge.virtual import FastVirtualBus
-from clutch_ilc.tcu.session import BusTrials
-from clutch_ilc.config.loader import load_config
-from clutch_ilc.config.factory import make_plant
+from can_bridge.clock import ManualClock
 from clutch_ilc.learning.loop import run_learning_on
-from clutch_ilc.learning.methods import build_method, shared_setup
-from clutch_ilc.tcu.node import TcuNode
-from firmware_sim.ecu_node import EcuNode
+from clutch_ilc.learning.methods import build_method
+from clutch_ilc.tcu.session import BusTrials
+from tests.conftest import NodePair
 
-_channels = itertools.count()
 FAULTS = {
     "drop": "drop=0.01,seed=1",
     "corrupt": "corrupt=0.01,seed=2",
@@ -32,16 +24,6 @@ FAULTS = {
     "mixed": "drop=0.005,corrupt=0.002,duplicate=0.002,reorder=0.002,delay_ms=2,delay=0.005,seed=6",
 }
 TRIALS = 6
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_config(None)
-
-
-@pytest.fixture(scope="module")
-def shared(cfg):
-    return shared_setup(cfg)
 
 
 class SpyLaw:
@@ -58,23 +40,16 @@ class SpyLaw:
 
 
 def learn(cfg, shared, *, realtime: bool, spec: str | None, trials: int = TRIALS):
-    ch = f"faults-{next(_channels)}"
-    clock = ManualClock() if realtime else MonotonicClock()
-    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
-    bus = FaultyBus(tcu_bus, spec, clock) if spec else tcu_bus
+    pair = NodePair(cfg, shared[1], realtime=realtime, clock=ManualClock() if realtime else None, spec=spec,
+                    tcu_kw={"answer_timeout_s": 0.5 if realtime else 2.0})
     try:
-        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=realtime)
-        ecu.poll()
-        tcu = TcuNode(bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=realtime, pump=ecu.service,
-                      answer_timeout_s=0.5 if realtime else 2.0)
-        tcu.wait_for_ecu(2.0)
         s = build_method(cfg, "proposed", shared=shared)
         law = SpyLaw(s.law)
-        res = run_learning_on(BusTrials(tcu), law, s.reference.torque, s.reference.piston_position, s.u0, trials)
-        return res, law, (bus.counts if spec else {}), ecu
+        res = run_learning_on(BusTrials(pair.tcu), law, s.reference.torque, s.reference.piston_position, s.u0,
+                              trials)
+        return res, law, pair.fault_counts, pair.ecu
     finally:
-        bus.shutdown()
-        ecu_bus.shutdown()
+        pair.close()
 
 
 @pytest.fixture(scope="module")
@@ -136,36 +111,129 @@ def test_realtime_heavy_loss_stops_the_run_rather_than_learning_from_it(cfg, sha
         learn(cfg, shared, realtime=True, spec="drop=0.03,seed=11", trials=3)
 
 
-def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, shared):
+def _cut_measurements_after(ecu, tick: int):
+    """The ECU's measurements stop after `tick` (its bench truth is off); undo with the returned function."""
+    real_send = ecu.bus.send
+
+    def ecu_send(msg, timeout=None):
+        if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > tick and cut[0]:
+            return
+        real_send(msg, timeout)
+
+    cut = [True]
+    ecu.bus.send = ecu_send
+    ecu.send_bench_truth = False
+
+    def restore():
+        cut[0] = False
+
+    return restore
+
+
+def test_realtime_tcu_aborts_within_its_reaction_time_when_measurements_stop(cfg, node_pair):
     """MEAS_TIMEOUT_TICKS ticks without a valid ECU_ClutchMeas: abort sent, trial discarded."""
     from clutch_ilc.tcu.node import MEAS_TIMEOUT_TICKS, TrialAborted
 
-    ch = f"faults-{next(_channels)}"
-    clock = ManualClock()
-    tcu_bus, ecu_bus = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch)
-    try:
-        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, realtime=True)
-        ecu.poll()
-        tcu = TcuNode(tcu_bus, clock, shared[1], Ts=cfg.trial.Ts, realtime=True, pump=ecu.service)
-        tcu.wait_for_ecu(1.0)
-        ecu.send_bench_truth = False
-        real_send = ecu.bus.send
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu, clock = pair.tcu, pair.ecu, pair.clock
+    _cut_measurements_after(ecu, 100)
+    with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
+        tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    assert exc.value.reason == "meas_timeout"
+    # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
+    late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
+    assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
+    ecu.service()
+    assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
 
-        def ecu_send(msg, timeout=None):  # the ECU's measurements stop after tick 100
-            if msg.arbitration_id == ecu.codec.frame_id("ECU_ClutchMeas") and ecu.next_tick > 100:
-                return
-            real_send(msg, timeout)
 
-        ecu.bus.send = ecu_send
-        tcu.expect_bench_truth = False
-        with pytest.raises(TrialAborted, match="ECU_ClutchMeas timed out") as exc:
-            tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
-        assert exc.value.reason == "meas_timeout"
-        # the last measurement is of tick 100, sent at t0 + 100 Ts (t0: one tick after the start)
-        late_ticks = (clock.now() - (ecu._t0 + 100 * cfg.trial.Ts)) / cfg.trial.Ts
-        assert MEAS_TIMEOUT_TICKS <= late_ticks <= MEAS_TIMEOUT_TICKS + 2
-        ecu.service()
-        assert ecu.state == "idle" and ecu.current_ma == 0.0  # the TCU's abort arrived
-    finally:
-        tcu_bus.shutdown()
-        ecu_bus.shutdown()
+def test_a_retry_after_a_meas_timeout_waits_for_the_answer_to_its_own_start(cfg, node_pair):
+    """Under load the ECU's periodic `running` of an aborted attempt is still queued when
+    the retry's start goes out; the retry must not take it for the answer and then find
+    the ECU idle (it handles the abort before the new start)."""
+    from clutch_ilc.tcu.node import TrialAborted
+
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu = pair.tcu, pair.ecu
+    restore = _cut_measurements_after(ecu, 100)
+    u = np.full(cfg.trial.n_ticks, 185.0)
+    with pytest.raises(TrialAborted) as exc:
+        tcu.run_trial(1, u)
+    assert exc.value.reason == "meas_timeout"
+    restore()
+    assert (ecu.state, ecu.trial) == ("running", 1)  # the abort is on the bus, not yet handled
+    ecu._send_status()                               # the stale status: running, trial 1
+    bt = tcu.run_trial(1, u)                         # the retry: before the fix, "the ECU left trial 1:
+    #                                                  state idle ... (trial 1, tick 0 (real time))"
+    # the cut measurements went out of the ECU's counter: the first one after them jumps and is
+    # refused, the next one resynchronises (one sample bridged)
+    assert bt.missing <= 1 and np.all(np.isfinite(bt.torque_meas))
+    assert (ecu.counters.trials_started, ecu.counters.trials_done) == (2, 1)
+
+
+def test_a_retry_whose_abort_was_lost_still_gets_its_own_answer(cfg, node_pair):
+    """The abort of the failed attempt never reached the ECU (still running trial 1): the
+    retry's start restarts the trial, but its `running` cannot be told from the old ones;
+    the TCU sends abort + start again and takes the `running` after the ECU's idle."""
+    from clutch_ilc.tcu.node import TrialAborted
+
+    pair = node_pair(realtime=True, clock=ManualClock(), tcu_kw={"expect_bench_truth": False})
+    tcu, ecu = pair.tcu, pair.ecu
+    restore = _cut_measurements_after(ecu, 100)
+    u = np.full(cfg.trial.n_ticks, 185.0)
+    with pytest.raises(TrialAborted):
+        tcu.run_trial(1, u)
+    restore()
+    while ecu.bus.recv(timeout=0.0) is not None:  # the abort (and the last commands), lost
+        pass
+    bt = tcu.run_trial(1, u)
+    assert bt.missing == 0 and ecu.counters.trials_done == 1
+
+
+@pytest.mark.parametrize("tcu_realtime", [True, False], ids=["tcu_realtime-ecu_lockstep", "tcu_lockstep-ecu_realtime"])
+def test_a_mode_mismatch_is_said_in_one_line(cfg, node_pair, tcu_realtime):
+    from clutch_ilc.tcu.node import ModeMismatch
+
+    pair = node_pair(realtime=tcu_realtime, ecu_realtime=not tcu_realtime, clock=ManualClock())
+    with pytest.raises(ModeMismatch) as exc:
+        pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    text = str(exc.value)
+    assert "\n" not in text and "lockstep" in text and "real time" in text
+    assert ("this TCU runs in real time" if tcu_realtime else "this TCU runs in lockstep") in text
+    pair.ecu.service()
+    assert pair.ecu.state == "idle" and pair.ecu.current_ma == 0.0  # told abort
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_matching_modes_raise_no_mismatch(cfg, node_pair, realtime):
+    pair = node_pair(realtime=realtime, clock=ManualClock())
+    bt = pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
+    assert bt.missing == 0
+
+
+def test_realtime_retries_pause_longer_after_each_failure_in_a_row():
+    from clutch_ilc.tcu.node import TrialAborted
+    from clutch_ilc.tcu.session import RETRY_PAUSE_MAX_S, BusTrials
+
+    class FlakyTcu:  # gives trial 1 up three times, then plays it
+        realtime, Ts = True, 1e-3
+
+        def __init__(self):
+            self.clock, self.starts = ManualClock(), []
+
+        def run_trial(self, trial, current):
+            self.starts.append((trial, self.clock.now()))
+            if len(self.starts) <= 3:
+                raise TrialAborted(f"trial {trial}: test", "meas_timeout")
+            return type("Bt", (), {"timing": None})()
+
+    tcu = FlakyTcu()
+    source = BusTrials(tcu)
+    for _ in range(3):
+        with pytest.raises(TrialAborted):
+            source.run_trial(1, None)
+    source.run_trial(1, None)
+    source.run_trial(2, None)  # a new trial starts at once
+    assert source.retry_pauses_s == [0.1, 0.2, 0.4] and max(source.retry_pauses_s) <= RETRY_PAUSE_MAX_S
+    times = [t for _, t in tcu.starts]
+    np.testing.assert_allclose(np.diff(times), [0.1, 0.2, 0.4, 0.0])
