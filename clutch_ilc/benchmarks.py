@@ -194,7 +194,7 @@ def campaign_runs_per_s() -> dict:
     the second core was busy with other work (a shared machine), not that
     Dask costs.  The slowest entry (~30 s): two clusters are started, and
     the runs take whole seconds."""
-    from clutch_ilc.campaign.runner import measure_throughput
+    from clutch_ilc.campaign.throughput import measure_throughput
 
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)
 

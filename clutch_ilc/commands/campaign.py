@@ -139,8 +139,24 @@ class ProgressDisplay:
             self.bar = None
 
 
+def _flag(setting: str) -> str:
+    """The command-line flag of a campaign setting ("campaign_seed" -> "--campaign-seed")."""
+    return "--" + setting.replace("_", "-")
+
+
 def run(args) -> int:
-    from clutch_ilc.campaign.runner import CampaignSpec, format_summary, run_campaign
+    from clutch_ilc.campaign.plan import SettingError
+
+    try:
+        return _run(args)
+    except SettingError as exc:  # the library names the setting; the user typed its flag
+        raise exc.renamed(_flag(exc.setting)) from None
+
+
+def _run(args) -> int:
+    from clutch_ilc.campaign.plan import CampaignSpec
+    from clutch_ilc.campaign.runner import run_campaign
+    from clutch_ilc.campaign.summary import format_summary
 
     cfg = load_config(args.config)
     iterations = cfg.learning.iterations if args.iterations is None else args.iterations

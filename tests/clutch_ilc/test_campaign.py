@@ -21,7 +21,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clutch_ilc.campaign import runner as cp
+from clutch_ilc.campaign import worker
+from clutch_ilc.campaign.dask_runner import Progress, dask_client, execute_runs
+from clutch_ilc.campaign.journal import JOURNAL, Journal
+from clutch_ilc.campaign.lock import exclusive
+from clutch_ilc.campaign.plan import CampaignSpec, RunSpec, law_section, plan_runs
+from clutch_ilc.campaign.runner import run_campaign
+from clutch_ilc.campaign.summary import summarize
+from clutch_ilc.campaign.tables import SCALAR_COLUMNS, read_rows
+from clutch_ilc.campaign.worker import failed_row, row_metrics
 from clutch_ilc.cli import main
 from clutch_ilc.commands.campaign import ProgressDisplay, parse_seeds, rerun_argv
 from clutch_ilc.config.loader import load_config
@@ -44,10 +52,10 @@ def base(small_toml):
     return load_config(small_toml)
 
 
-def _spec(**kw) -> cp.CampaignSpec:
+def _spec(**kw) -> CampaignSpec:
     args = dict(variants=2, seeds=(0,), methods=("proposed", "plead"), iterations=ITER)
     args.update(kw)
-    return cp.CampaignSpec(**args)
+    return CampaignSpec(**args)
 
 
 def _comparable(rows) -> dict:
@@ -111,7 +119,7 @@ def test_row_metrics_take_the_summary_values():
     summary = {"max_error_nm": [9.0, 1.0], "rmse_nm": [3.0, 0.5], "converged_max_error_nm": 5.0,
                "converged_rmse_nm": 1.75, "monotonic": True, "input_roughness": 0.1,
                "trials_to_5nm": 2, "trials_to_2nm": None, "max_error_at_10": 7.0}
-    row = cp.row_metrics(summary)
+    row = row_metrics(summary)
     assert (row["trials_to_5nm"], row["trials_to_2nm"], row["max_error_at_10"]) == (2, None, 7.0)
     assert row["initial_max_error_nm"] == 9.0 and row["max_error_nm_per_trial"] == [9.0, 1.0]
     assert row["rmse_nm_per_trial"] == [3.0, 0.5] and row["monotonic"] is True
@@ -119,10 +127,10 @@ def test_row_metrics_take_the_summary_values():
 
 def test_plan_keys_and_hash(base):
     spec = _spec(variants=3, seeds=(0, 4))
-    runs, variants = cp.plan_runs(spec, base)
+    runs, variants = plan_runs(spec, base)
     assert len(runs) == spec.n_runs == 12 and sorted(variants) == [0, 1, 2]
     assert len({r.key for r in runs}) == 12
-    again, _ = cp.plan_runs(spec, base)
+    again, _ = plan_runs(spec, base)
     assert [r.key for r in again] == [r.key for r in runs]
     r = runs[0]
     assert r.config.noise.seed == 0 and r.config.learning.iterations == ITER
@@ -130,22 +138,38 @@ def test_plan_keys_and_hash(base):
     # what changes the numbers changes the key: spread, campaign seed, iterations, kernel, law settings
     for other in (_spec(variants=3, seeds=(0, 4), spread=0.04), _spec(variants=3, seeds=(0, 4), campaign_seed=1),
                   _spec(variants=3, seeds=(0, 4), iterations=ITER + 1), _spec(variants=3, seeds=(0, 4), kernel="q")):
-        assert cp.plan_runs(other, base)[0][0].config_hash != r.config_hash
+        assert plan_runs(other, base)[0][0].config_hash != r.config_hash
     # a law's own settings change its rows' keys, not the other laws'
-    tuned, _ = cp.plan_runs(spec, base.with_values("plead", L=0.3))
+    tuned, _ = plan_runs(spec, base.with_values("plead", L=0.3))
     for old, new in zip(runs, tuned):
         assert (old.config_hash != new.config_hash) == (old.method == "plead")
-    assert cp.law_section("proposed-literal", base.to_dict()) == "proposed"
-    assert cp.law_section("norm-optimal", {"norm_optimal": {}}) == "norm_optimal"
+    assert law_section("proposed-literal", base.to_dict()) == "proposed"
+    assert law_section("norm-optimal", {"norm_optimal": {}}) == "norm_optimal"
 
 
-@pytest.mark.parametrize("kw, word", [(dict(variants=0), "--variants"), (dict(seeds=()), "--seeds"),
-                                      (dict(methods=("nope",)), "unknown method"),
-                                      (dict(iterations=0), "--iterations"), (dict(spread=1.5), "--spread"),
-                                      (dict(seeds=(1, 1)), "twice")])
-def test_spec_refuses_bad_values(kw, word):
-    with pytest.raises(ConfigError, match=word):
+@pytest.mark.parametrize("kw, setting, word", [
+    (dict(variants=0), "variants", "variants 0: must be"), (dict(seeds=()), "seeds", "seeds: no seed"),
+    (dict(methods=("nope",)), "methods", "methods: unknown method"),
+    (dict(iterations=0), "iterations", "iterations 0: must"), (dict(spread=1.5), "spread", "spread 1.5: must"),
+    (dict(seeds=(1, 1)), "seeds", "seeds: a seed is listed twice"),
+    (dict(campaign_seed=-1), "campaign_seed", "campaign_seed -1: must")])
+def test_spec_refuses_bad_values_naming_the_setting(kw, setting, word):
+    with pytest.raises(ConfigError, match=word) as info:
         _spec(**kw).validate()
+    assert info.value.setting == setting and "--" not in str(info.value)
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["--variants", "0"], "--variants 0: must be an integer >= 1"),
+    (["--campaign-seed", "-1"], "--campaign-seed -1: must be an integer >= 0"),
+    (["--seeds", "1,1"], "--seeds: a seed is listed twice"),
+    (["--methods", "nope"], "--methods: unknown method(s) nope"),
+    (["--workers", "0", "--variants", "1", "--spread", "2"], "--spread 2.0: must lie in [0, 1)")])
+def test_the_command_line_names_the_flag(tmp_path, capsys, argv, line):
+    rc = main(["campaign", "--out", str(tmp_path / "c"), *argv])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1 and f"error: {line}" in err
+    assert not (tmp_path / "c").exists()
 
 
 def test_parse_seeds():
@@ -162,7 +186,7 @@ def test_summary_statistics():
                 "trials_to_5nm": 3, "trials_to_2nm": t2, "max_error_at_10": 4.0}
     rows = [row("a", c, c < 1.5, t) for c, t in ((1.0, 40), (1.2, 60), (1.4, 80), (3.0, None))]
     rows.append({"method": "a", "status": "failed"})
-    s = cp.summarize(rows, ["a", "b"])["a"]
+    s = summarize(rows, ["a", "b"])["a"]
     assert s["runs"] == 5 and s["failed"] == 1
     assert s["converged_max_error_nm"]["median"] == pytest.approx(1.3)
     assert s["converged_max_error_nm"]["worst"] == 3.0
@@ -170,21 +194,21 @@ def test_summary_statistics():
     assert s["share_converged_under_2nm"] == pytest.approx(3 / 5)
     assert s["trials_to_2nm"] == {"median": 60, "p90": None, "worst": None, "never": 1}
     assert s["trials_to_5nm"]["worst"] == 3
-    assert cp.summarize(rows, ["b"])["b"]["runs"] == 0
+    assert summarize(rows, ["b"])["b"]["runs"] == 0
     json.dumps(s)  # campaign.json takes it as is
 
 
 def test_journal_drops_a_torn_line(tmp_path):
-    j = cp.Journal(tmp_path / "runs.jsonl")
+    j = Journal(tmp_path / "runs.jsonl")
     j.append({"variant": 0, "seed": 0, "method": "plead", "config_hash": "h", "status": "ok"})
     j.close()
     with open(tmp_path / "runs.jsonl", "a") as fh:
         fh.write('{"variant": 1, "seed": 0, "meth')  # killed while writing
-    j = cp.Journal(tmp_path / "runs.jsonl")
+    j = Journal(tmp_path / "runs.jsonl")
     assert list(j.rows) == [(0, 0, "plead", "h")]
     j.append({"variant": 2, "seed": 0, "method": "plead", "config_hash": "h", "status": "ok"})
     j.close()
-    assert len(cp.Journal(tmp_path / "runs.jsonl").rows) == 2
+    assert len(Journal(tmp_path / "runs.jsonl").rows) == 2
 
 
 def test_progress_lines_without_a_terminal():
@@ -195,7 +219,7 @@ def test_progress_lines_without_a_terminal():
     failed = {"status": "failed", "variant": 3, "seed": 1, "method": "plead", "error": "DivergenceError: x"}
     for stream in (io.StringIO(), Tty()):
         show = ProgressDisplay(stream=stream)
-        p = cp.Progress(total=40, skipped=4)
+        p = Progress(total=40, skipped=4)
         show(p)
         for k in range(36):
             p.done, p.running = k + 1, 2 if k < 34 else 1
@@ -216,18 +240,18 @@ def test_progress_lines_without_a_terminal():
 # --------------------------------------------------------- execution on Dask
 
 def test_local_cluster_rows_equal_serial_rows_and_failures_are_recorded(base, tmp_path):
-    runs, _ = cp.plan_runs(_spec(), base)
-    bad = cp.RunSpec(variant=9, seed=0, method="no-such-law", kernel="f64", campaign_seed=0, spread=0.05,
+    runs, _ = plan_runs(_spec(), base)
+    bad = RunSpec(variant=9, seed=0, method="no-such-law", kernel="f64", campaign_seed=0, spread=0.05,
                      config=runs[0].config, config_hash=runs[0].config_hash, config_file="variants/v0009.toml")
     runs.append(bad)
-    serial = [cp.run_one(r) for r in runs]
+    serial = [worker.run_one(r) for r in runs]
     seen = []
-    with cp.dask_client(None, 2) as client:
+    with dask_client(None, 2) as client:
         assert len(client.nthreads()) == 2
-        rows = cp.execute_runs(runs, cp.Journal(tmp_path / "runs.jsonl"), client=client,
+        rows = execute_runs(runs, Journal(tmp_path / "runs.jsonl"), client=client,
                                on_progress=lambda p: seen.append((p.done, p.failed, p.running)))
     assert _comparable(rows) == _comparable(serial)
-    journal = cp.Journal(tmp_path / "runs.jsonl").rows
+    journal = Journal(tmp_path / "runs.jsonl").rows
     assert _comparable(journal.values()) == _comparable(serial)
     assert seen[-1] == (5, 1, 0) and max(r for _d, _f, r in seen) == 2
     by_key = {(r["variant"], r["method"]): r for r in rows}
@@ -275,8 +299,8 @@ def test_campaign_on_a_running_scheduler(base, small_toml, tmp_path, scheduler_o
     assert rc == 0, capsys.readouterr().err
     doc = json.loads((out / "campaign.json").read_text())
     assert doc["executor"] == scheduler_on_loopback and doc["workers"] == 1 and doc["complete"]
-    runs, _ = cp.plan_runs(_spec(seeds=(1,), methods=("plead", "proposed")), base)
-    assert _comparable(cp.read_rows(out)) == _comparable(cp.run_one(r) for r in runs)
+    runs, _ = plan_runs(_spec(seeds=(1,), methods=("plead", "proposed")), base)
+    assert _comparable(read_rows(out)) == _comparable(worker.run_one(r) for r in runs)
 
 
 def test_unreachable_scheduler_is_one_line(small_toml, tmp_path, capsys):
@@ -303,7 +327,7 @@ def test_killed_campaign_resumes_without_recomputing(base, small_toml, tmp_path,
             "--methods", "proposed,plead", "--iterations", "40", "--config", str(small_toml),
             "--out", str(out), "--workers", "1", "--no-plots"]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    journal = out / cp.JOURNAL
+    journal = out / JOURNAL
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
@@ -313,19 +337,19 @@ def test_killed_campaign_resumes_without_recomputing(base, small_toml, tmp_path,
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the campaign, its cluster and workers: one process group
         proc.wait()
-    before = cp.Journal(journal).rows
+    before = Journal(journal).rows
     assert 2 <= len(before) < spec.n_runs, "the campaign must be killed halfway"
     assert not (out / "campaign.json").exists()
 
     computed = []
-    real = cp.run_one
-    monkeypatch.setattr(cp, "run_one", lambda run: computed.append(run.key) or real(run))
-    result = cp.run_campaign(spec, base, out, workers=0, plots=False)
-    all_keys = {r.key for r in cp.plan_runs(spec, base)[0]}
+    real = worker.run_one
+    monkeypatch.setattr(worker, "run_one", lambda run: computed.append(run.key) or real(run))
+    result = run_campaign(spec, base, out, workers=0, plots=False)
+    all_keys = {r.key for r in plan_runs(spec, base)[0]}
     assert set(computed).isdisjoint(before) and set(computed) | set(before) == all_keys
     assert len(computed) == len(set(computed)) == spec.n_runs - len(before)
     assert (result.computed, result.skipped) == (len(computed), len(before))
-    final = _comparable(cp.read_rows(out))
+    final = _comparable(read_rows(out))
     assert set(final) == all_keys
     kept = _comparable(before.values())
     assert all(final[k] == kept[k] for k in kept)
@@ -333,32 +357,33 @@ def test_killed_campaign_resumes_without_recomputing(base, small_toml, tmp_path,
     assert doc["complete"] and doc["runs_skipped"] == len(before)
 
     computed.clear()
-    cp.run_campaign(spec, base, out, workers=0, plots=False)
+    run_campaign(spec, base, out, workers=0, plots=False)
     assert computed == []
 
 
 def test_failed_runs_are_kept_unless_retried(base, tmp_path, monkeypatch):
     spec = _spec(variants=1, methods=("plead",), iterations=3)
-    run = cp.plan_runs(spec, base)[0][0]
+    run = plan_runs(spec, base)[0][0]
     out = tmp_path / "camp"
     out.mkdir()
-    cp.Journal(out / cp.JOURNAL).append(cp.failed_row(run, "KilledWorker: lost"))
+    Journal(out / JOURNAL).append(failed_row(run, "KilledWorker: lost"))
     computed = []
-    real = cp.run_one
-    monkeypatch.setattr(cp, "run_one", lambda r: computed.append(r.key) or real(r))
-    result = cp.run_campaign(spec, base, out, workers=0, plots=False)
+    real = worker.run_one
+    monkeypatch.setattr(worker, "run_one", lambda r: computed.append(r.key) or real(r))
+    result = run_campaign(spec, base, out, workers=0, plots=False)
     assert computed == [] and result.rows[0]["error"] == "KilledWorker: lost"
-    result = cp.run_campaign(spec, base, out, workers=0, plots=False, retry_failed=True)
+    result = run_campaign(spec, base, out, workers=0, plots=False, retry_failed=True)
     assert computed == [run.key] and result.rows[0]["status"] == "ok"
-    assert cp.read_rows(out)[0]["status"] == "ok"
+    assert read_rows(out)[0]["status"] == "ok"
 
 
 def test_two_campaigns_cannot_write_one_folder(base, tmp_path):
-    out = cp.prepare_out(tmp_path / "camp")
-    with cp._exclusive(out):
+    out = tmp_path / "camp"
+    out.mkdir()
+    with exclusive(out):
         with pytest.raises(OutputError, match="another campaign is writing"):
-            cp.run_campaign(_spec(variants=1, methods=("plead",), iterations=2), base, out, workers=0)
-    assert not (out / cp.JOURNAL).exists()
+            run_campaign(_spec(variants=1, methods=("plead",), iterations=2), base, out, workers=0)
+    assert not (out / JOURNAL).exists()
 
 
 # ------------------------------------------- outputs, and one row rerun alone
@@ -370,12 +395,12 @@ def test_cli_outputs_and_a_row_reruns_alone_with_learn(small_toml, tmp_path, cap
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     assert "8 runs" in captured.out and "converged max error" in captured.out
-    rows = cp.read_rows(out)
+    rows = read_rows(out)
     assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
     import csv
     with open(out / "runs.csv") as fh:
         table = list(csv.DictReader(fh))
-    assert len(table) == 8 and set(cp.SCALAR_COLUMNS) == set(table[0])
+    assert len(table) == 8 and set(SCALAR_COLUMNS) == set(table[0])
     assert float(table[3]["converged_max_error_nm"]) == rows[3]["converged_max_error_nm"]
     doc = json.loads((out / "campaign.json").read_text())
     assert doc["summary"]["plead"]["runs"] == 4 and doc["runs_computed"] == 8
@@ -394,3 +419,4 @@ def test_cli_outputs_and_a_row_reruns_alone_with_learn(small_toml, tmp_path, cap
     assert alone["monotonic"] == row["monotonic"]
     for k in ("trials_to_5nm", "trials_to_2nm", "max_error_at_10", "input_roughness"):
         assert alone[k] == row[k]
+
