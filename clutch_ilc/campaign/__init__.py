@@ -21,10 +21,10 @@ folder, `throughput` is the benchmark behind `clutch-ilc bench`.
 Output folder:
 
     campaign.json        the campaign's settings, counts, wall time and the per-method summary
-    config.toml          the base configuration (before the variant draw)
+    config.toml          the base configuration (before the variant draw), with the campaign's iterations
     variants/vJJJJ.toml  the effective configuration of variant j (rerun a row with `learn`)
     runs.jsonl           the journal, one row per finished run (with its per-trial errors)
-    runs.parquet         one row per run, with the per-trial max error and RMSE as list columns
+    runs.parquet         one row per run of the journal, with the per-trial max error and RMSE as list columns
     runs.csv             the same rows without the per-trial lists
     fig_campaign_converged.png   distribution of the converged max error per method
     fig_campaign_band.png        max error vs trial: median and 10-90 % band per method

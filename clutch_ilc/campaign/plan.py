@@ -162,6 +162,12 @@ def config_hash(cfg: Config, kernel: str, method: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def campaign_config(base: Config, spec: CampaignSpec) -> Config:
+    """The campaign's base configuration as it runs: `base` with the
+    campaign's iterations (what config.toml records)."""
+    return base.with_values("learning", iterations=spec.iterations)
+
+
 def variant_config(base: Config, spec: CampaignSpec, variant: int) -> Config:
     """The effective configuration of plant variant `variant`: `base` with
     the SPEC §9 draw in [plant] and the campaign's iterations."""

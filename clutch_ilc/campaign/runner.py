@@ -18,10 +18,10 @@ import numpy as np
 from clutch_ilc.campaign.dask_runner import ProgressFn, Progress, check_scheduler_address, dask_client, execute_runs
 from clutch_ilc.campaign.journal import JOURNAL, Journal
 from clutch_ilc.campaign.lock import exclusive
-from clutch_ilc.campaign.plan import CampaignSpec, RunSpec, plan_runs, variant_file
+from clutch_ilc.campaign.plan import CampaignSpec, RunSpec, campaign_config, plan_runs, variant_file
 from clutch_ilc.campaign.plots import plot_campaign
 from clutch_ilc.campaign.summary import summarize
-from clutch_ilc.campaign.tables import write_tables
+from clutch_ilc.campaign.tables import table_rows, write_tables
 from clutch_ilc.config.loader import Config
 from clutch_ilc.outdir import output_folder
 
@@ -48,7 +48,9 @@ def run_campaign(spec: CampaignSpec, base: Config, out: Path, *, scheduler: str 
     to the scheduler at `scheduler` or to a LocalCluster of `workers`
     processes.  Failed runs in the journal are skipped like finished ones
     unless `retry_failed`.  `command` and `rerun` (how to repeat a row) go
-    into campaign.json as given.  On an interrupt the rows finished so far are written
+    into campaign.json as given.  The tables hold every row of the journal
+    (this campaign's runs first); the summary and the figures are of this
+    campaign's runs.  On an interrupt the rows finished so far are written
     out before the KeyboardInterrupt propagates."""
     started = time.perf_counter()
     runs, variants = plan_runs(spec, base)
@@ -79,7 +81,7 @@ def run_campaign(spec: CampaignSpec, base: Config, out: Path, *, scheduler: str 
         skipped = len(runs) - len(todo)
         if skipped:
             log.info("%s: %d of %d runs already finished, skipped", out, skipped, len(runs))
-        base.write(out / "config.toml")
+        campaign_config(base, spec).write(out / "config.toml")
         for j, vcfg in variants.items():
             (out / variant_file(j)).write_text(vcfg.to_toml())
         try:
@@ -95,22 +97,23 @@ def run_campaign(spec: CampaignSpec, base: Config, out: Path, *, scheduler: str 
             journal.close()
             rows = [journal.rows[r.key] for r in runs if r.key in journal.rows]
             if rows:
-                _write_reports(out, spec, rows, runs, skipped, started, info, plots and not interrupted,
-                               command, rerun)
+                _write_reports(out, spec, rows, table_rows(journal.rows.values(), runs), runs, skipped,
+                               started, info, plots and not interrupted, command, rerun)
     wall = time.perf_counter() - started
     summary = summarize(rows, spec.methods)
     return CampaignResult(out=out, rows=rows, summary=summary, computed=len(rows) - skipped,
                           skipped=skipped, wall_time_s=wall)
 
 
-def _write_reports(out, spec, rows, runs, skipped, started, info, plots, command, rerun) -> None:
-    write_tables(out, rows)
+def _write_reports(out, spec, rows, all_rows, runs, skipped, started, info, plots, command, rerun) -> None:
+    write_tables(out, all_rows)
     summary = summarize(rows, spec.methods)
     doc = {
         "campaign": dataclasses.asdict(spec),
         "runs_planned": len(runs), "runs_finished": len(rows), "runs_skipped": skipped,
         "runs_computed": len(rows) - skipped, "runs_failed": sum(r["status"] != "ok" for r in rows),
         "complete": len(rows) == len(runs),
+        "runs_in_tables": len(all_rows),
         "wall_time_s": round(time.perf_counter() - started, 2),
         "run_time_s_total": round(sum(r["wall_time_s"] or 0.0 for r in rows), 2),
         **info, "command": list(command) if command else None,

@@ -1,12 +1,13 @@
 """The campaign's result tables: runs.parquet (every column, the per-trial
-lists included) and runs.csv (the scalar columns), one row per run."""
+lists included) and runs.csv (the scalar columns), one row per run of the
+journal."""
 from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Sequence
+from typing import Iterable, Sequence
 
-from clutch_ilc.campaign.plan import PLANT_KEYS
+from clutch_ilc.campaign.plan import PLANT_KEYS, RunSpec, row_key
 
 SCALAR_COLUMNS = ("variant", "seed", "method", "kernel", "campaign_seed", "spread", "iterations",
                   *PLANT_KEYS, "status", "error", "initial_max_error_nm", "converged_max_error_nm",
@@ -48,3 +49,14 @@ def read_rows(out: Path) -> list[dict]:
 
     return pq.read_table(Path(out) / "runs.parquet").to_pylist()
 
+
+def table_rows(journal_rows: Iterable[dict], runs: Sequence[RunSpec]) -> list[dict]:
+    """Every row of the journal, for the tables: the runs of this campaign in
+    plan order, then the journal's other rows (of an earlier campaign in the
+    same folder: other methods, seeds, variants or settings) ordered by
+    variant, seed, method and config hash.  A re-run that asks for less
+    keeps the rest in the tables, as the journal keeps it."""
+    by_key = {row_key(r): r for r in journal_rows}
+    planned = [by_key.pop(r.key) for r in runs if r.key in by_key]
+    rest = sorted(by_key.values(), key=lambda r: (r["variant"], r["seed"], r["method"], r["config_hash"]))
+    return planned + rest

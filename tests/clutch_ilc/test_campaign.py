@@ -420,3 +420,37 @@ def test_cli_outputs_and_a_row_reruns_alone_with_learn(small_toml, tmp_path, cap
     for k in ("trials_to_5nm", "trials_to_2nm", "max_error_at_10", "input_roughness"):
         assert alone[k] == row[k]
 
+
+def test_config_toml_records_the_iterations_the_campaign_ran(small_toml, tmp_path, capsys):
+    out = tmp_path / "camp"
+    assert load_config(small_toml).learning.iterations != 3
+    rc = main(["campaign", "--variants", "1", "--seeds", "0", "--methods", "plead", "--iterations", "3",
+               "--config", str(small_toml), "--out", str(out), "--workers", "0", "--no-plots", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    written = load_config(out / "config.toml")
+    assert written.learning.iterations == 3
+    assert written.with_values("learning", iterations=300).to_dict() == \
+        load_config(small_toml).with_values("learning", iterations=300).to_dict()  # else the base, unchanged
+    assert load_config(out / "variants" / "v0000.toml").learning.iterations == 3
+
+
+def test_a_rerun_with_fewer_methods_keeps_every_row_in_the_tables(small_toml, tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "camp"
+    argv = ["campaign", "--variants", "1", "--seeds", "0", "--iterations", "3", "--config", str(small_toml),
+            "--out", str(out), "--workers", "0", "--no-plots", "--quiet"]
+    assert main([*argv, "--methods", "proposed,plead"]) == 0, capsys.readouterr().err
+
+    def csv_rows():
+        with open(out / "runs.csv") as fh:
+            return {r["method"]: r for r in csv.DictReader(fh)}
+
+    first, first_parquet = csv_rows(), {r["method"]: r for r in read_rows(out)}
+    assert sorted(first) == ["plead", "proposed"]
+    assert main([*argv, "--methods", "plead"]) == 0, capsys.readouterr().err
+    assert csv_rows() == first
+    assert {r["method"]: r for r in read_rows(out)} == first_parquet
+    doc = json.loads((out / "campaign.json").read_text())
+    assert list(doc["summary"]) == ["plead"] and doc["runs_planned"] == 1 and doc["runs_skipped"] == 1
+    assert doc["runs_in_tables"] == 2 and len(Journal(out / JOURNAL).rows) == 2
