@@ -8,22 +8,20 @@ default), or an ECU on the bus for any other interface (`clutch-ilc ecu`).
 quantisation."""
 from __future__ import annotations
 
-import json
-import platform
+import shlex
 import sys
-import time
 from pathlib import Path
-
-import numpy as np
 
 from clutch_ilc.errors import ConfigError, OutputError
 
 from clutch_ilc.config.loader import load_config
-from clutch_ilc.config.factory import make_plant
 from clutch_ilc.learning import checkpoint
-from clutch_ilc.learning.loop import DirectTrials, RunStopped, run_learning_on
-from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, build_method, shared_setup
-from clutch_ilc.learning.report import plot_all, write_method_files, write_summary
+from clutch_ilc.learning.loop import RunStopped
+from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, RUN_KERNELS
+from clutch_ilc.learning.run import NoRunError, StoredRun, load_run, run_methods
+from clutch_ilc.learning.trial_path import BusSettings, EcuNotFound, RunMode
+from clutch_ilc.outdir import OutputExists
+from clutch_ilc.tcu.node import BusTimeout
 from clutch_ilc.commands import _bus
 
 #: how long learn/compare wait for the first ECU_Status of an ECU on the bus
@@ -36,15 +34,17 @@ def _common(p) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="seed of the measurement noise, overrides [noise] seed")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration")
-    p.add_argument("--kernel", choices=("f64", "q", "target"), default="f64",
+    p.add_argument("--kernel", choices=RUN_KERNELS, default=None,
                    help="controller kernels: float64 (default); q = fixed point (observer, proposed, "
                         "conventional and plead; norm-optimal stays float64); target = the arithmetic "
-                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md)")
+                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md); "
+                        "a resume keeps the run's")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",
                    help="continue the run in DIR from its checkpoints (written after every trial); "
-                        "refused if DIR's configuration or method differs from what is asked")
+                        "refused if DIR's configuration, method or mode differs from what is asked; "
+                        "it keeps the run's mode (--no-bus, --realtime, --kernel, --no-bench-truth)")
     p.add_argument("--force", action="store_true",
                    help="write into an existing, non-empty output folder (default: refuse)")
     _bus.add_bus_arguments(p)
@@ -100,35 +100,39 @@ def _config(args):
     return cfg
 
 
-def _prepare_out(out: Path, args) -> Path:
-    """The output folder: new, or refused when it holds files (unless --force or --resume)."""
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out} exists and is not a folder")
-    if not args.resume and not args.force and out.is_dir() and any(out.iterdir()):
-        raise OutputError(f"{out} exists and is not empty: continue its run with --resume {out}, "
-                          f"or overwrite it with --force")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise OutputError(f"cannot write to {out}: {exc.strerror}") from None
-    return out
+def _asked_mode(args) -> RunMode:
+    """The mode the command line asks for (a new run's)."""
+    trials = "direct" if args.no_bus else ("realtime" if args.realtime else "lockstep")
+    return RunMode(kernel=args.kernel or "f64", trials=trials, bench_truth=not args.no_bench_truth)
+
+
+def _mode_conflict(stored: RunMode, args) -> str | None:
+    """Why the flags given contradict the stored run's mode (None: they do not)."""
+    where = {"direct": "on the direct loop (--no-bus)", "lockstep": "over the bus in lockstep",
+             "realtime": "over the bus in real time (--realtime)"}[stored.trials]
+    if args.kernel is not None and args.kernel != stored.kernel:
+        return f"that run uses the {stored.kernel} kernels, not {args.kernel}: resume it without --kernel"
+    if args.no_bus and not stored.direct:
+        return f"that run learns {where}, not on the direct loop: resume it without --no-bus"
+    if args.realtime and not stored.realtime:
+        return f"that run learns {where}, not in real time: resume it without --realtime"
+    if args.no_bench_truth and stored.bench_truth and not stored.direct:
+        return ("that run takes its metrics from the ECU's bench truth: resume it without "
+                "--no-bench-truth")
+    return None
 
 
 def _resolve(args, asked_methods: list[str] | None) -> tuple:
-    """(config, methods, out) of a new run, or of the run in --resume DIR (checked
-    against anything the user asked for on this command line)."""
+    """(config, methods, mode, stored run or None) of a new run, or of the run in
+    --resume DIR (checked against anything the user asked for on this command line)."""
     if not args.resume:
-        return _config(args), asked_methods, args.out
+        return _config(args), asked_methods, _asked_mode(args), None
     out = args.resume
     try:
-        stored_cfg = load_config(out / "config.toml")
-        info = json.loads((out / "run.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise OutputError(f"--resume {out}: no run to resume there ({' '.join(str(exc).split())})") from None
-    stored_methods = list(info.get("methods", []))
+        stored = load_run(out)
+    except NoRunError as exc:
+        raise OutputError(f"--resume {out}: {exc}") from None
+    stored_cfg, stored_methods = stored.config, stored.methods
     if asked_methods is not None and asked_methods != stored_methods:
         raise ConfigError(f"--resume {out}: that run learns {','.join(stored_methods)}, "
                           f"not {','.join(asked_methods)}")
@@ -143,191 +147,106 @@ def _resolve(args, asked_methods: list[str] | None) -> tuple:
         if diffs:
             raise ConfigError(f"--resume {out}: its configuration differs from the one asked for: "
                               + "; ".join(diffs[:4]) + (f" (+{len(diffs) - 4} more)" if len(diffs) > 4 else ""))
-    return stored_cfg, stored_methods, out
+    if stored.mode is None:  # a run from before modes were recorded: the command line's
+        return stored_cfg, stored_methods, _asked_mode(args), stored
+    conflict = _mode_conflict(stored.mode, args)
+    if conflict:
+        raise ConfigError(f"--resume {out}: {conflict}")
+    return stored_cfg, stored_methods, stored.mode, stored
 
 
-class _Trials:
-    """The trial path of a run: direct, or over the bus with the ECU where it is.
-
-    Checks the bus options when made (so bad ones fail before the observer
-    design), opens the bus(es) on entry (this is CLI code: the only place a
-    bus is opened) and closes them on exit, whatever happened."""
-
-    def __init__(self, cfg, args):
-        self.cfg, self.args = cfg, args
-        self.observer = None  # set before entering: the run's shared observer
-        self.buses, self.local_ecu, self.tcu_bus, self.ecu_where = [], None, None, None
-        self.bus_cfg = None
-        if not args.no_bus:
-            if args.ecu_wait <= 0:
-                raise ConfigError(f"--ecu-wait {args.ecu_wait}: must be > 0")
-            self.bus_cfg = _bus.bus_config(args)
-            _bus.fault_spec(args.inject)
-            _bus.check_log_path(args.log)
-
-    def __enter__(self):
-        args = self.args
-        if args.no_bus:
-            return self
-        from can_bridge.clock import MonotonicClock
-
-        from clutch_ilc.tcu.session import LocalEcu
-        from clutch_ilc.tcu.node import BusTimeout, TcuNode
-        from firmware_sim.ecu_node import EcuNode
-
-        cfg = self.bus_cfg
-        local = args.ecu == "local" or (args.ecu == "auto" and cfg["interface"] == "virtual")
-        clock = MonotonicClock()
-        try:
-            # --inject acts on the TCU's frames only (both directions): one fault stream per run
-            self.tcu_bus = tcu_bus = _bus.open_bus(cfg, args.log, inject=args.inject, clock=clock)
-            self.buses.append(tcu_bus)
-            if local:
-                ecu_bus = _bus.open_bus(cfg)
-                self.buses.append(ecu_bus)
-                node = EcuNode(ecu_bus, make_plant(self.cfg), clock, realtime=args.realtime,
-                               send_bench_truth=not args.no_bench_truth)
-                self.local_ecu = LocalEcu(node).start()
-            self.ecu_where = "in-process" if local else "on the bus"
-            self._tcu = TcuNode(tcu_bus, clock, self.observer, Ts=self.cfg.trial.Ts, realtime=args.realtime,
-                                expect_bench_truth=not args.no_bench_truth,
-                                pump=self.local_ecu.pump if self.local_ecu else None)
-            try:
-                self._tcu.wait_for_ecu(args.ecu_wait)
-            except BusTimeout:
-                raise BusTimeout(f"no ECU_Status on {_bus.describe(cfg)} within {args.ecu_wait:g} s: "
-                                 f"start an ECU with `{_bus.ecu_command(cfg, args.realtime)}` "
-                                 f"(or pass --ecu local)") from None
-        except BaseException:
-            self.__exit__(None, None, None)
-            raise
-        return self
-
-    def source(self):
-        """A trial source for one method (trial numbers start at 1: the same noise)."""
-        if self.args.no_bus:
-            # a fresh plant per method: the same seed, the same noise sequence
-            return DirectTrials(make_plant(self.cfg), self.observer)
-        from clutch_ilc.tcu.session import BusTrials
-
-        return BusTrials(self._tcu)
-
-    def describe(self) -> dict:
-        if self.args.no_bus:
-            return {"path": "direct (--no-bus)"}
-        info = {"path": "bus", "interface": self.bus_cfg.get("interface"),
-                "channel": str(self.bus_cfg.get("channel")), "ecu": self.ecu_where,
-                "mode": "realtime" if self.args.realtime else "lockstep",
-                "bench_truth": not self.args.no_bench_truth}
-        if self.args.log:
-            info["log"] = str(self.args.log)
-        spec = getattr(self.tcu_bus, "spec", None)
-        if spec is not None:  # a FaultyBus: what was injected, and how often
-            info["inject"] = {"spec": str(spec), "counts": dict(self.tcu_bus.counts)}
-        return info
-
-    def __exit__(self, *exc):
-        if self.local_ecu is not None:
-            self.local_ecu.stop()
-        for bus in self.buses:
-            try:
-                bus.shutdown()
-            except Exception:  # closing must not hide the run's own error
-                pass
-        self.buses = []
-        return False
+def _bus_settings(args) -> BusSettings:
+    """The bus options, checked before anything is designed or written."""
+    if args.ecu_wait <= 0:
+        raise ConfigError(f"--ecu-wait {args.ecu_wait}: must be > 0")
+    cfg = _bus.bus_config(args)
+    _bus.fault_spec(args.inject)
+    _bus.check_log_path(args.log)
+    return BusSettings(cfg, ecu=args.ecu, ecu_wait_s=args.ecu_wait, inject=args.inject, log=args.log)
 
 
-def _run(cfg, methods: list[str], out: Path, args) -> dict:
-    results = {}
-    setups = {}
-    n = cfg.learning.iterations
-    started = time.perf_counter()
-    trials = _Trials(cfg, args)  # checks the bus options before the observer design
-    shared = shared_setup(cfg, kernel=args.kernel)
-    trials.observer = shared[1]
-    run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n,
-                "kernel": args.kernel, "python": platform.python_version(), "numpy": np.__version__}
-    with trials:  # the bus and the ECU first: a bad bus writes nothing
-        if not args.resume:  # written before the first trial, so a killed run can be resumed
-            cfg.write(out / "config.toml")
-            (out / "run.json").write_text(json.dumps({**run_info, "status": "running"}, indent=1))
-            for name in methods:  # --force: no stale checkpoint of an earlier run may be resumed later
-                (out / name / checkpoint.NAME).unlink(missing_ok=True)
-        extra, timing = _learn_all(cfg, methods, out, args, shared, trials, results, setups)
-        run_info["trials"] = trials.describe()
-    wall = time.perf_counter() - started
-    ref = next(iter(setups.values())).reference
-    summary = write_summary(out, results, seed=cfg.noise.seed, sigma_w=cfg.noise.sigma_w, extra=extra)
-    (out / "run.json").write_text(json.dumps({
-        **run_info, "status": "complete", "resumed": bool(args.resume), "wall_time_s": round(wall, 2),
-        "bus_timing": timing,
-    }, indent=1, default=str))
-    if not args.no_plots:
-        plot_all(out, results, ref.torque, ref.piston_position, float(ref.t[ref.contact_index]))
-    return summary
+def resume_command(args, out: Path, mode: RunMode) -> str:
+    """The command line that continues the run in `out`: its mode spelled out
+    (the resume would keep it anyway) and the bus options of this one."""
+    argv = ["clutch-ilc", args.command, "--resume", str(out)]
+    if mode.direct:
+        argv.append("--no-bus")
+    elif mode.realtime:
+        argv.append("--realtime")
+    if mode.kernel != "f64":
+        argv += ["--kernel", mode.kernel]
+    if not mode.direct:
+        if not mode.bench_truth:
+            argv.append("--no-bench-truth")
+        for flag, value in (("--interface", args.interface), ("--channel", args.channel)):
+            if value:
+                argv += [flag, str(value)]
+        for item in args.bus_option:
+            argv += ["--bus-option", item]
+        if args.ecu != "auto":
+            argv += ["--ecu", args.ecu]
+        if args.ecu_wait != ECU_WAIT_S:
+            argv += ["--ecu-wait", f"{args.ecu_wait:g}"]
+        if args.inject:
+            argv += ["--inject", str(args.inject)]
+    if args.no_plots:
+        argv.append("--no-plots")
+    return shlex.join(argv)
 
 
-def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> tuple[dict, dict]:
-    """Learn every method, checkpointing after every trial; returns the extra
-    entries of summary.json and the bus timing per method (for run.json; in
-    real time summary.json has it too)."""
-    n = cfg.learning.iterations
-    bus_summary = {}
-    digest = checkpoint.config_digest(cfg)
-    for name in methods:
-        setup = build_method(cfg, name, kernel=args.kernel, shared=shared)
-        setups[name] = setup
-        (out / name).mkdir(parents=True, exist_ok=True)
-        ck_path = out / name / checkpoint.NAME
-        meta = {"method": name, "config_sha256": digest, "seed": cfg.noise.seed, "iterations": n}
-        resume = None
-        if args.resume and ck_path.exists():
-            res, done, u_next, _ = checkpoint.load(ck_path, {"method": name, "config_sha256": digest},
-                                                   law=setup.law)
-            resume = (res, done, u_next)
+class _Progress:
+    """A tqdm bar per method on a terminal; elsewhere one line when a method is done."""
 
-        def save(result, i, u, ck_path=ck_path, meta=meta, law=setup.law):
-            checkpoint.save(ck_path, result, i, u, meta, law=law)
+    def __init__(self, quiet: bool):
+        self.quiet, self.bar = quiet, None
 
-        source = trials.source()
-        bar = None
-        t_method = time.perf_counter()
-        if not args.quiet and sys.stderr.isatty():  # no carriage-return updates in a log or CI
+    def start(self, method: str, total: int, done: int) -> None:
+        if not self.quiet and sys.stderr.isatty():  # no carriage-return updates in a log or CI
             from tqdm import tqdm
-            bar = tqdm(total=n, initial=resume[1] if resume else 0, desc=f"{name:>16}", unit="trial",
-                       leave=True, file=sys.stderr, dynamic_ncols=True)
+            self.bar = tqdm(total=total, initial=done, desc=f"{method:>16}", unit="trial",
+                            leave=True, file=sys.stderr, dynamic_ncols=True)
 
-        def on_trial(i, rmse, mx, bar=bar):
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"max {mx:6.2f} N m, rmse {rmse:5.2f}")
+    def trial(self, method: str, i: int, rmse: float, max_error: float) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix_str(f"max {max_error:6.2f} N m, rmse {rmse:5.2f}")
 
-        try:
-            res = run_learning_on(source, setup.law, setup.reference.torque,
-                                  setup.reference.piston_position, setup.u0, n, on_trial=on_trial,
-                                  diagnose=setup.diagnose,
-                                  metrics_from="measured" if args.no_bench_truth and not args.no_bus
-                                  else "bench", checkpoint=save, resume=resume)
-        except RunStopped as exc:
-            where = f"continue with --resume {out}" if ck_path.exists() else "no trial was completed"
-            raise RunStopped(f"{exc}; checkpoint {ck_path if ck_path.exists() else '(none)'}: {where}") from None
-        finally:
-            if bar is not None:
-                bar.close()
-        results[name] = res
-        if not args.quiet and bar is None:
-            print(f"{name}: {n} trials in {time.perf_counter() - t_method:.1f} s, last max error "
-                  f"{res.max_error_nm[-1]:.2f} N m", file=sys.stderr, flush=True)
-        write_method_files(out, res, setup.reference.torque, setup.reference.piston_position)
-        if hasattr(source, "timing"):
-            bus_summary[name] = source.timing()
-    extra = {"trial_path": trials.describe()}
-    if bus_summary and args.realtime:  # lockstep timing is the machine's, not the run's: run.json only
-        extra["bus_timing"] = bus_summary
-    if args.no_bench_truth and not args.no_bus:
-        extra["metrics_from"] = "measured torque (no bench truth): not comparable to SPEC §7"
-    return extra, bus_summary
+    def finish(self, method: str, result, done_before: int, seconds: float) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+            return
+        if self.quiet or result is None:
+            return
+        n = result.iterations
+        last = f"last max error {result.max_error_nm[-1]:.2f} N m"
+        if done_before == 0:
+            line = f"{method}: {n} trials in {seconds:.1f} s, {last}"
+        elif done_before < n:
+            line = (f"{method}: resumed after trial {done_before} of {n}: {n - done_before} trials in "
+                    f"{seconds:.1f} s, {last}")
+        else:
+            line = f"{method}: resumed after trial {n} of {n}: nothing left to learn, {last}"
+        print(line, file=sys.stderr, flush=True)
+
+
+def _run(args, cfg, methods: list[str], mode: RunMode, stored: StoredRun | None) -> dict:
+    out = stored.out if stored is not None else args.out
+    bus = None if mode.direct else _bus_settings(args)
+    try:
+        outcome = run_methods(cfg, methods, out, mode, bus=bus, open_bus=_bus.open_bus, resume=stored,
+                              overwrite=args.force, plots=not args.no_plots, command=sys.argv,
+                              progress=_Progress(args.quiet))
+    except OutputExists as exc:
+        raise OutputError(f"{exc}: continue its run with --resume {out}, or overwrite it with --force") from None
+    except EcuNotFound as exc:
+        raise BusTimeout(f"{exc}: start an ECU with `{_bus.ecu_command(bus.config, mode.realtime)}` "
+                         f"(or pass --ecu local)") from None
+    except RunStopped as exc:
+        where = (f"continue with: {resume_command(args, out, mode)}" if exc.checkpoint is not None
+                 else "no trial was completed")
+        raise RunStopped(f"{exc}; checkpoint {exc.checkpoint or '(none)'}: {where}") from None
+    return outcome.summary
 
 
 def _print_bus(summary: dict) -> None:
@@ -363,12 +282,13 @@ def format_table(summary: dict) -> str:
 
 
 def run_learn(args) -> int:
-    cfg, methods, out = _resolve(args, [args.method] if args.method else None)
+    cfg, methods, mode, stored = _resolve(args, [args.method] if args.method else None)
     methods = methods or ["proposed"]
     if len(methods) != 1:
-        raise ConfigError(f"--resume {out}: that is a compare run of {','.join(methods)}; resume it with compare")
-    out = _prepare_out(out, args)
-    summary = _run(cfg, methods, out, args)
+        raise ConfigError(f"--resume {args.resume}: that is a compare run of {','.join(methods)}; "
+                          f"resume it with compare")
+    summary = _run(args, cfg, methods, mode, stored)
+    out = stored.out if stored is not None else args.out
     print(format_table(summary))
     _print_bus(summary)
     figs = "" if args.no_plots else " and fig_*.png"
@@ -384,10 +304,10 @@ def run_compare(args) -> int:
         if unknown or not asked:
             raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
                               f"(known: {', '.join(METHODS)})")
-    cfg, methods, out = _resolve(args, asked)
+    cfg, methods, mode, stored = _resolve(args, asked)
     methods = methods or list(DEFAULT_COMPARE)
-    out = _prepare_out(out, args)
-    summary = _run(cfg, methods, out, args)
+    summary = _run(args, cfg, methods, mode, stored)
+    out = stored.out if stored is not None else args.out
     print(f"seed {summary['seed']}, {summary['iterations']} trials, sigma_w {summary['sigma_w']} N m")
     print(format_table(summary))
     _print_bus(summary)

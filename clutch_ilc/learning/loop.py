@@ -42,7 +42,12 @@ class TrialDiscarded(ClutchIlcError):
 
 
 class RunStopped(ClutchIlcError):
-    """The run cannot go on (the same trial discarded again and again)."""
+    """The run cannot go on (the same trial discarded again and again);
+    `checkpoint`: the file it can be resumed from, if the caller knows one."""
+
+    def __init__(self, message: str, checkpoint=None):
+        super().__init__(message)
+        self.checkpoint = checkpoint
 
 
 @dataclass
