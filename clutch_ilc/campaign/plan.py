@@ -17,7 +17,7 @@ from firmware_sim.settings import VARIANT_FACTORS, plant_variant
 
 from clutch_ilc.config.loader import Config
 from clutch_ilc.errors import ConfigError
-from clutch_ilc.learning.methods import METHODS
+from clutch_ilc.learning.methods import METHODS, check_methods
 
 #: bump when the meaning of a row changes, so old journal rows are not reused
 ROW_VERSION = 1
@@ -71,9 +71,10 @@ class CampaignSpec:
             raise SettingError("seeds", "a seed is listed twice")
         if not self.methods:
             raise SettingError("methods", "no method given")
-        unknown = [m for m in self.methods if m not in METHODS]
-        if unknown:
-            raise SettingError("methods", f"unknown method(s) {', '.join(unknown)} (known: {', '.join(METHODS)})")
+        try:
+            check_methods(self.methods)
+        except ConfigError as exc:
+            raise SettingError("methods", str(exc)) from None
         if len(set(self.methods)) != len(self.methods):
             raise SettingError("methods", "a method is listed twice")
         if not _is_int(self.iterations) or self.iterations < 1:

@@ -17,7 +17,7 @@ from clutch_ilc.errors import ConfigError, OutputError
 from clutch_ilc.config.loader import load_config
 from clutch_ilc.learning import checkpoint
 from clutch_ilc.learning.loop import RunStopped
-from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, RUN_KERNELS
+from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, RUN_KERNELS, check_methods
 from clutch_ilc.learning.run import NoRunError, StoredRun, load_run, run_methods
 from clutch_ilc.learning.trial_path import BusSettings, EcuNotFound, RunMode
 from clutch_ilc.outdir import OutputExists
@@ -300,10 +300,10 @@ def run_compare(args) -> int:
     asked = None
     if args.methods is not None:
         asked = [m.strip() for m in args.methods.split(",") if m.strip()]
-        unknown = [m for m in asked if m not in METHODS]
-        if unknown or not asked:
-            raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
-                              f"(known: {', '.join(METHODS)})")
+        try:
+            check_methods(asked)
+        except ConfigError as exc:
+            raise ConfigError(f"--methods: {exc}") from None
     cfg, methods, mode, stored = _resolve(args, asked)
     methods = methods or list(DEFAULT_COMPARE)
     summary = _run(args, cfg, methods, mode, stored)

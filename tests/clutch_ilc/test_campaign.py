@@ -163,7 +163,7 @@ def test_spec_refuses_bad_values_naming_the_setting(kw, setting, word):
     (["--variants", "0"], "--variants 0: must be an integer >= 1"),
     (["--campaign-seed", "-1"], "--campaign-seed -1: must be an integer >= 0"),
     (["--seeds", "1,1"], "--seeds: a seed is listed twice"),
-    (["--methods", "nope"], "--methods: unknown method(s) nope"),
+    (["--methods", "nope"], "--methods: unknown method(s) 'nope'"),
     (["--workers", "0", "--variants", "1", "--spread", "2"], "--spread 2.0: must lie in [0, 1)")])
 def test_the_command_line_names_the_flag(tmp_path, capsys, argv, line):
     rc = main(["campaign", "--out", str(tmp_path / "c"), *argv])

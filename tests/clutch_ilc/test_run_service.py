@@ -86,6 +86,7 @@ def fake_bus(monkeypatch):
     return FakePath
 
 
+@pytest.mark.slow
 def test_a_real_time_run_stops_with_the_whole_resume_command_and_resumes_in_real_time(fake_bus, tmp_path,
                                                                                         capsys, monkeypatch):
     out = tmp_path / "rt"
@@ -145,6 +146,7 @@ def test_a_resume_that_asks_for_another_mode_is_refused(direct_run, tmp_path, ca
     assert (d / "run.json").read_text() == before
 
 
+@pytest.mark.slow
 def test_a_resume_keeps_the_kernel_and_the_direct_loop(direct_run, tmp_path, fake_bus, monkeypatch):
     d = _stored(direct_run, tmp_path, kernel="q")
     seen = []
@@ -174,6 +176,7 @@ def test_a_no_op_resume_keeps_the_command_and_says_where_it_resumed(direct_run, 
     assert (d / "summary.json").read_text() == summary
 
 
+@pytest.mark.slow
 def test_a_no_op_resume_of_a_bus_run_opens_no_bus(tmp_path, capsys):
     d = tmp_path / "bus"
     assert main(["learn", "--iterations", "2", "--out", str(d), *FAST]) == 0
@@ -186,6 +189,7 @@ def test_a_no_op_resume_of_a_bus_run_opens_no_bus(tmp_path, capsys):
 
 # --------------------------------------------- a failed start
 
+@pytest.mark.slow
 def test_a_failed_start_leaves_no_empty_output_folder(tmp_path, capsys):
     out = tmp_path / "new" / "run"
     rc = main(["learn", "--ecu", "bus", "--ecu-wait", "0.2", "--iterations", "2", "--out", str(out), *FAST])
