@@ -18,6 +18,23 @@ from clutch_ilc.tcu.node import BusError
 DEFAULT_CHANNEL = "clutch-ilc"
 VCAN_RECIPE = "sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"
 LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4", ".trc", ".db")
+#: how to get python-can's MF4 writer (it needs asammdf): our `mf4` extra is python-can[mf4]
+MF4_INSTALL = ("pip install 'clutch-ilc[mf4]' (in this checkout: .venv/bin/pip install 'python-can[mf4]'), "
+               "or log to .blf, .asc, .log or .csv")
+
+#: What our two nodes send and read of each SPEC §8.1 message, besides the
+#: `*_CRC` and `*_Counter` signals the codec fills.  Every message is sent by
+#: one of our nodes, which must give every signal the DBC has, so the DBC's
+#: signals are exactly these (plus CRC and counter).  The names are fixed by
+#: SPEC §8.1 (the two status counts are ours, SPEC §8.1 allows extra signals).
+NODE_SIGNALS = {
+    "TCU_TrialCtrl": ("TrialCtrl_Request", "TrialCtrl_Trial", "TrialCtrl_Ticks"),
+    "TCU_ClutchCmd": ("ClutchCmd_Current", "ClutchCmd_Tick"),
+    "ECU_ClutchMeas": ("ClutchMeas_Torque", "ClutchMeas_Tick"),
+    "ECU_BenchTruth": ("Bench_TorqueTrue", "Bench_PistonPos", "Bench_Tick"),
+    "ECU_Status": ("Status_State", "Status_Trial", "Status_Fault", "Status_DeadlineMisses",
+                   "Status_RejectedCmds"),
+}
 
 
 def add_bus_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,9 +61,14 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bus_config(args) -> dict:
-    """The can.Bus keyword arguments: ours, then python-can's configuration sources."""
+    """The can.Bus keyword arguments: ours, then python-can's configuration sources.
+
+    Every command that runs a node asks for this first, so it also checks the
+    DBC the nodes will load (`check_dbc`): an edited DBC they cannot use is one
+    line before anything is opened or computed."""
     import can
 
+    check_dbc()
     given: dict = {}
     for item in args.bus_option:
         key, sep, value = item.partition("=")
@@ -69,7 +91,61 @@ def bus_config(args) -> dict:
         raise ConfigError(f"bus configuration: {exc}") from None
     if cfg.get("interface") == "virtual" and not cfg.get("channel"):
         cfg["channel"] = DEFAULT_CHANNEL
+    _check_integer_options(cfg, given)
     return {k: v for k, v in cfg.items() if v is not None}
+
+
+def _integer_options() -> tuple[str, ...]:
+    """The can.Bus keywords python-can documents as integers: the bit rates and
+    the bit-timing fields (`can.typechecking.BitTimingDict`/`BitTimingFdDict`)."""
+    from can import typechecking
+
+    timing = set(typechecking.BitTimingDict.__annotations__) | set(typechecking.BitTimingFdDict.__annotations__)
+    return ("bitrate", "data_bitrate", *sorted(timing))
+
+
+def _check_integer_options(cfg: dict, given: dict) -> None:
+    """One line (ConfigError) for a bit rate or bit-timing value that is not a whole
+    number > 0.  python-can passes such a value on unchecked: the virtual and
+    socketcan interfaces ignore it, a hardware interface fails on it later."""
+    for key in _integer_options():
+        value = cfg.get(key)
+        if value is None:
+            continue
+        whole = (isinstance(value, int) or (isinstance(value, float) and value.is_integer())) \
+            and not isinstance(value, bool)
+        if whole and value > 0:
+            cfg[key] = int(value)
+            continue
+        where = "--bus-option" if key in given else "python-can configuration (can.rc, CAN_CONFIG or ~/.canrc)"
+        example = " (bit/s), e.g. bitrate=500000" if key.endswith("bitrate") else ""
+        raise ConfigError(f"{where} {key}={value!r}: must be a whole number > 0{example}")
+
+
+def check_dbc() -> None:
+    """One line (`can_bridge.errors.DbcError`) if the DBC the nodes load
+    (`can_bridge.DBC_PATH`, the checkout's dbc/clutch.dbc) does not load, or
+    lacks a message or signal of `NODE_SIGNALS`, or has a signal in a message
+    our nodes send that they do not know (a renamed one, say)."""
+    from can_bridge import Codec
+    from can_bridge.errors import DbcError
+
+    codec = Codec()  # DbcError (one line, naming the file) if it does not load
+    where = codec.dbc_path
+    names = set(codec.message_names)
+    for message, needed in NODE_SIGNALS.items():
+        if message not in names:
+            raise DbcError(f"{where}: no message {message} (the DBC has {', '.join(codec.message_names)}); "
+                           f"the nodes use the message and signal names of SPEC §8.1")
+        have = codec.signal_names(message)
+        missing = [s for s in needed if s not in have]
+        unknown = [s for s in have if s not in needed and not s.endswith(("_CRC", "_Counter"))]
+        if missing or unknown:
+            problem = "; ".join(filter(None, (
+                f"no signal {', '.join(missing)}" if missing else "",
+                f"unknown signal {', '.join(unknown)}" if unknown else "")))
+            raise DbcError(f"{where}: {message}: {problem} (the nodes send and read {', '.join(needed)}, "
+                           f"the names of SPEC §8.1)")
 
 
 def describe(cfg: dict) -> str:
@@ -109,10 +185,25 @@ def open_bus(cfg: dict, log_path: Path | None = None, inject=None, clock=None):
 
 
 def check_log_path(log_path: Path | None) -> None:
-    """One line (ConfigError) for a --log file whose suffix names no python-can writer."""
-    if log_path is not None and log_path.suffix.lower() not in LOG_SUFFIXES:
+    """One line (ConfigError) for a --log file whose suffix names no python-can
+    writer, or an .mf4 file without python-can's MF4 extra (asammdf)."""
+    if log_path is None:
+        return
+    suffix = log_path.suffix.lower()
+    if suffix not in LOG_SUFFIXES:
         raise ConfigError(f"--log {log_path}: unknown log format {log_path.suffix!r} "
                           f"(known: {', '.join(LOG_SUFFIXES)})")
+    if suffix == ".mf4" and not _mf4_available():
+        raise ConfigError(f"--log {log_path}: MF4 logs need asammdf: {MF4_INSTALL}")
+
+
+def _mf4_available() -> bool:
+    """Whether python-can's MF4 writer can work: asammdf imports."""
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _open_logged(cfg: dict, log_path: Path | None):
@@ -136,6 +227,10 @@ def _open_logged(cfg: dict, log_path: Path | None):
     try:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         writer = open_writer(log_path)
+    except NotImplementedError as exc:  # python-can's answer for a writer whose extra is missing
+        bus.shutdown()
+        hint = f": {MF4_INSTALL}" if log_path.suffix.lower() == ".mf4" else ""
+        raise OutputError(f"--log {log_path}: {' '.join(str(exc).split())}{hint}") from None
     except (OSError, ValueError, ImportError) as exc:
         bus.shutdown()
         raise OutputError(f"--log {log_path}: {exc}") from None
