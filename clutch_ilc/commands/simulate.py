@@ -38,7 +38,10 @@ def add_subparser(sub) -> None:
                      help="current profile: a CSV file with a current_ma column, one row per "
                           "tick, or 'fill' for the built-in fill profile (the default)")
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), metavar="DIR",
-                   help="output directory, created if missing (default: runs/simulate)")
+                   help="output directory, created if missing (default: runs/simulate); "
+                        "one that holds files is refused unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even if it holds files (the trial's files are overwritten)")
     p.add_argument("--seed", type=int, metavar="N",
                    help="seed of the measurement noise, overrides [noise] seed")
     p.add_argument("--config", type=Path, metavar="FILE",
@@ -104,7 +107,17 @@ def plot_trial(path: Path, rec, current: np.ndarray, ref, plant_params, nominal_
     plt.close(fig)
 
 
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse an --out that is a file, or a folder with files in it unless `force`
+    (as `learn` does): a second run must not silently replace the first one's."""
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out} exists and is not a folder")
+    if not force and out.is_dir() and any(out.iterdir()):
+        raise OutputError(f"{out} exists and is not empty: choose another --out, or overwrite it with --force")
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_out(args.out, args.force)
     cfg = load_config(args.config)
     if args.seed is not None:
         cfg = cfg.with_values("noise", seed=args.seed)
