@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+
+#: significant digits of a figure in the table (--json keeps every digit)
+DIGITS = 3
 
 
 def add_subparser(sub) -> None:
@@ -16,15 +20,32 @@ def add_subparser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def figure(value) -> str:
+    """`value` for the table: an integer as it is (with thousands separators), any
+    other number to `DIGITS` significant digits, but never fewer than its integer
+    part (8,065.4 -> "8,065", 59.5 -> "59.5", 1.84 -> "1.84", 0.000123 -> "0.000123");
+    anything else as str()."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    if isinstance(value, int):
+        return f"{value:,d}"
+    if not math.isfinite(value) or value == 0.0:
+        return f"{value:g}"
+    if abs(value) >= 10 ** (DIGITS - 1):
+        return f"{value:,.0f}"
+    rounded = float(f"{value:.{DIGITS}g}")  # 9.996 -> 10.0: the digits are counted after rounding
+    decimals = max(0, DIGITS - 1 - math.floor(math.log10(abs(rounded))))
+    return f"{rounded:,.{decimals}f}"
+
+
 def _table(results: dict[str, dict]) -> str:
     lines = []
     for key, values in results.items():
         lines.append(key)
         for variant, value in values.items():
-            lines.append(f"  {variant:<18} {value:>14,.0f}" if isinstance(value, (int, float))
-                         else f"  {variant:<18} {value!s:>14}")
+            lines.append(f"  {variant:<34} {figure(value):>14}")
         if {"compiled", "oracle"} <= values.keys() and values["compiled"] > 0:
-            lines.append(f"  {'oracle/compiled':<18} {values['oracle'] / values['compiled']:>11,.0f} x")
+            lines.append(f"  {'oracle/compiled':<34} {figure(values['oracle'] / values['compiled']):>12} x")
     return "\n".join(lines)
 
 
