@@ -112,6 +112,7 @@ def test_a_renamed_message_is_one_line(edited_dbc, run_main):
     assert f"{path}: no message ECU_ClutchMeas" in line and "ECU_Meas" in line
 
 
+@pytest.mark.slow
 def test_the_direct_loop_needs_no_dbc(edited_dbc, run_main, tmp_path):
     edited_dbc("BO_ 272 ECU_ClutchMeas:", "BO_ 272 ECU_Meas:")
     code, _, err = run_main(LEARN + ["--no-bus", "--out", "r"])
@@ -154,6 +155,7 @@ def test_pythoncans_mf4_refusal_is_one_line_too(run_main, monkeypatch):
     assert line.startswith("clutch-ilc ecu: error: --log run.mf4: ") and "clutch-ilc[mf4]" in line
 
 
+@pytest.mark.slow
 def test_with_the_mf4_extra_a_run_logs_to_mf4(run_main, tmp_path):
     pytest.importorskip("asammdf", reason="the mf4 extra is not installed here")
     code, _, err = run_main(LEARN + ["--out", "r", "--log", "run.mf4"])
