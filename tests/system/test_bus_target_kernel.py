@@ -10,11 +10,11 @@ from clutch_ilc.config.factory import make_plant
 from clutch_ilc.learning.loop import DirectTrials, run_learning_on
 from clutch_ilc.learning.methods import build_method, shared_setup
 from clutch_ilc.tcu.session import BusTrials
-from tests.system.test_bus_loop import ABS_NM, REL, cfg, rig_factory  # noqa: F401  (fixtures)
+from tests.system.test_bus_loop import ABS_NM, REL, rig_factory  # noqa: F401  (the fixture)
 
 
 @pytest.fixture(scope="module")
-def shared_target(cfg):  # noqa: F811
+def shared_target(cfg):
     return shared_setup(cfg, kernel="target")
 
 
