@@ -50,7 +50,7 @@ import logging
 import numpy as np
 
 from can_bridge import Codec
-from can_bridge.messages import EcuState, Message, TrialRequest
+from can_bridge.messages import EcuFault, EcuState, Message, TrialRequest
 from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
 from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, ModeMismatch, TrialAborted
@@ -80,6 +80,8 @@ MODE_PROBE_TICKS = 20
 #: real time: the tick whose measurement's arrival tells a 1 kHz ECU from a lockstep one
 MODE_CHECK_TICK = 20
 
+_ECU_REALTIME = ("the ECU {} (it runs in real time) but this TCU runs in lockstep: run both nodes "
+                 "in real time (--realtime) or both in lockstep")
 _LEFT = {EcuState.IDLE: AbortReason.ECU_IDLE, EcuState.SAFE_STATE: AbortReason.ECU_SAFE_STATE,
          EcuState.FAULT: AbortReason.ECU_FAULT}
 
@@ -276,6 +278,8 @@ class TcuNode:
             self._where = f"end of trial {trial}"
             done = self._await_status(trial, (EcuState.DONE,))
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
+        if not self.realtime and out.ecu_deadline_misses:
+            raise ModeMismatch(_ECU_REALTIME.format("counts deadline misses"))
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
         self.budget.apply(trial, out)
@@ -283,20 +287,31 @@ class TcuNode:
 
     def _probe_for_streaming(self, trial: int) -> None:
         """Lockstep, before the first command to this node: listen `MODE_PROBE_TICKS`
-        ticks; a measurement now answers no command, so the ECU runs on its clock."""
-        self._mode_probed = True
+        ticks.  A measurement now answers no command, and a command timeout
+        before any command is a real-time ECU's (a lockstep one waits 2 s): the
+        ECU runs on its clock.  Done once per node, when a probe ends quietly."""
         self._where = f"trial {trial}, before tick 0"
         until = self.clock.now() + MODE_PROBE_TICKS * self.Ts
         while True:
             d = self._next(until + self.answer_timeout_s, "ECU frame", quiet_until=until)
             if d is None:
+                self._mode_probed = True
                 return
             if d.name == MEAS:
-                raise ModeMismatch("the ECU sends measurements before any command (it runs in real time) "
-                                   "but this TCU runs in lockstep: run both nodes in real time "
-                                   "(--realtime) or both in lockstep")
+                raise ModeMismatch(_ECU_REALTIME.format("sends measurements before any command"))
             if d.name == STATUS:
-                self._check_status(trial, d)
+                s = d.signals
+                if s["Status_Trial"] == trial and s["Status_Fault"] == EcuFault.CMD_TIMEOUT:
+                    raise ModeMismatch(_ECU_REALTIME.format("timed out waiting for a command within "
+                                                            f"{MODE_PROBE_TICKS} ticks"))
+                self._check_lockstep_status(trial, d)
+
+    def _check_lockstep_status(self, trial: int, d) -> None:
+        """`_check_status`, and: a lockstep ECU has no deadlines, so one that counts
+        deadline misses runs in real time."""
+        if d.signals["Status_Trial"] == trial and d.signals.get("Status_DeadlineMisses", 0):
+            raise ModeMismatch(_ECU_REALTIME.format("counts deadline misses"))
+        self._check_status(trial, d)
 
     def _lockstep(self, trial: int, u: np.ndarray, out: BusTrial) -> None:
         send, enc, step, pump = self.bus.send, self.codec.encode, self.observer.step, self.pump
@@ -334,7 +349,7 @@ class TcuNode:
                     out.piston_pos[k] = d.signals["Bench_PistonPos"]
                     got_bench = True
                 elif d.name == STATUS:
-                    self._check_status(trial, d)
+                    self._check_lockstep_status(trial, d)
             y = out.torque_meas[k]
             if not got_meas:  # the budget decides about the trial; the observer holds the last y
                 out.missing += 1

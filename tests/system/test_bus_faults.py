@@ -237,3 +237,19 @@ def test_realtime_retries_pause_longer_after_each_failure_in_a_row():
     assert source.retry_pauses_s == [0.1, 0.2, 0.4] and max(source.retry_pauses_s) <= RETRY_PAUSE_MAX_S
     times = [t for _, t in tcu.starts]
     np.testing.assert_allclose(np.diff(times), [0.1, 0.2, 0.4, 0.0])
+
+
+def test_a_lockstep_tcu_takes_an_ecu_that_counts_deadline_misses_for_a_real_time_one(cfg, node_pair):
+    from clutch_ilc.tcu.node import ModeMismatch
+
+    pair = node_pair(realtime=False, clock=ManualClock())
+    pair.tcu._mode_probed = True  # past the first trial's probe: the ECU's status gives it away
+    real_start = pair.ecu._start
+
+    def start_counting_a_miss(trial, n_ticks):
+        real_start(trial, n_ticks)
+        pair.ecu.trial_misses = 1  # what only an ECU on its clock counts
+
+    pair.ecu._start = start_counting_a_miss
+    with pytest.raises(ModeMismatch, match="counts deadline misses .* this TCU runs in lockstep"):
+        pair.tcu.run_trial(1, np.full(cfg.trial.n_ticks, 185.0))
