@@ -10,7 +10,7 @@ from clutch_ilc.config.factory import make_plant
 from clutch_ilc.learning.loop import DirectTrials, run_learning_on
 from clutch_ilc.learning.methods import build_method, shared_setup
 from clutch_ilc.tcu.session import BusTrials
-from tests.system.test_bus_loop import ABS_NM, REL, cfg, rig_factory  # noqa: F401  (fixtures)
+from tests.system.test_bus_loop import ABS_NM, REL, rig_factory  # noqa: F401  (a fixture; cfg is tests/conftest.py's)
 
 
 @pytest.fixture(scope="module")
