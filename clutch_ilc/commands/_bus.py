@@ -51,12 +51,13 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
                         "as the bus carries the frames)")
     g.add_argument("--log", type=Path, metavar="FILE",
                    help="record every frame with python-can's writer for the suffix "
-                        "(.blf, .asc, .log = candump, .csv, .mf4 with python-can[mf4])")
+                        "(.blf, .asc, .log = candump, .csv, .mf4 with the mf4 extra: python-can[mf4])")
     g.add_argument("--inject", metavar="SPEC",
                    help="fault injection on this node's frames, reproducible for a seed (can_bridge.faults): "
-                        "e.g. drop=0.01,corrupt=0.001,delay_ms=2,duplicate=0.001,reorder=0.001,seed=7; "
+                        "e.g. drop=0.01,corrupt=0.001,delay_ms=2,delay=0.01,duplicate=0.001,reorder=0.001,seed=7; "
                         "probabilities drop, corrupt, duplicate, reorder, delay (share delayed, default 1) "
-                        "in 0..1, delay_ms, reorder_ms >= 0, direction=tx|rx|both. With --log the log "
+                        "in 0..1, delay_ms, reorder_ms >= 0, direction=tx|rx|both (delay_ms without delay "
+                        "delays every frame: lockstep waits it out on every tick). With --log the log "
                         "holds the frames on the wire (the faults act between the wire and the node)")
 
 
