@@ -1,0 +1,66 @@
+/* E2E protection (SPEC section 8.2) and the receive supervision of
+ * docs/bus.md, in C: the same decisions as can_bridge.e2e and
+ * can_bridge.supervision (tests/tcu_firmware/test_e2e_c.py compares them
+ * frame by frame). */
+#ifndef TCU_E2E_H
+#define TCU_E2E_H
+
+#include <stdint.h>
+
+#include "tcu_hal.h"
+
+/** CRC-8/AUTOSAR (poly 0x2F, init 0xFF, final XOR 0xFF, no reflection) of
+ *  `n` bytes; check value 0xDF for "123456789". */
+uint8_t e2e_crc8(const uint8_t *data, unsigned n);
+/** The E2E CRC of a payload: over Data ID low byte, high byte, then every
+ *  byte of `payload` (length `len`) except byte `crc_byte`. */
+uint8_t e2e_crc(uint16_t data_id, const uint8_t *payload, unsigned len, unsigned crc_byte);
+
+/** Why a frame is not used (0: accepted). */
+enum e2e_verdict {
+    E2E_OK = 0,
+    E2E_BAD_DLC,
+    E2E_BAD_CRC,
+    E2E_OUT_OF_RANGE,
+    E2E_REMOTE,
+    E2E_ERROR_FRAME,
+    E2E_COUNTER_REPEATED,
+    E2E_COUNTER_JUMP,
+    E2E_NOT_OURS,       /* unknown or extended ID: ignored, not counted against a message */
+    E2E_VERDICTS
+};
+
+enum e2e_state { E2E_NO_DATA = 0, E2E_VALID, E2E_INVALID };
+
+/** Supervision of one received message (can_bridge.supervision.MessageSupervisor). */
+typedef struct e2e_sup {
+    uint8_t max_counter_step;   /* 2 (per-tick messages) or 15 (ECU_Status) */
+    uint8_t invalid_after;      /* 3 refused in a row -> invalid */
+    uint8_t valid_after;        /* 3 accepted in a row -> valid again */
+    uint8_t state;              /* enum e2e_state */
+    uint8_t bad_run, good_run;
+    uint8_t has_ok, last_ok;    /* counter of the last accepted frame */
+    uint8_t has_rx, last_rx;    /* counter of the last frame that passed CRC, DLC and range */
+    uint8_t reason;             /* why invalid: a verdict, or E2E_VERDICTS for a timeout */
+    uint32_t refused;
+    uint32_t timeout_us;        /* 0: no timeout */
+    uint64_t deadline_us;       /* 0: disarmed */
+} e2e_sup_t;
+
+void e2e_sup_init(e2e_sup_t *s, uint8_t max_counter_step, uint32_t timeout_us);
+/** Supervise anew from `now_us` (a trial start): no data, timeout armed. */
+void e2e_sup_restart(e2e_sup_t *s, uint64_t now_us);
+/** Account for one frame whose frame-level verdict is `v` (E2E_OK when its
+ *  DLC, CRC and range are right) and whose counter is `counter` (ignored for
+ *  a message without one: pass has_counter = 0).  Returns the final verdict:
+ *  E2E_OK when its values may be used. */
+int e2e_sup_check(e2e_sup_t *s, int v, int has_counter, uint8_t counter, uint64_t now_us);
+/** The state at `now_us`, after the timeout check. */
+int e2e_sup_poll(e2e_sup_t *s, uint64_t now_us);
+
+/** Frame-level checks of a frame of the DBC (DLC, CRC with the message's Data
+ *  ID, every signal in its DBC range, remote/error flags).  Returns a verdict
+ *  and, for an E2E-protected message, its counter in *counter. */
+int e2e_frame_verdict(const tcu_frame_t *f, uint8_t *counter);
+
+#endif

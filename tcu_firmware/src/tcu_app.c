@@ -1,0 +1,351 @@
+/* The TCU application: see tcu_app.h and docs/target.md. */
+#include "tcu_app.h"
+
+#include <string.h>
+
+#include "clutch.h"
+#include "clutch_e2e.h"
+#include "tcu_hal.h"
+
+/* ---- static buffers of one trial (no heap: SPEC section 10) ---------------------- */
+static int32_t u_q[TCU_N_MAX];          /* the input being played, Q16 mA */
+static int32_t y_q20[TCU_N_MAX];        /* measured torque, Q20 N m (the law's format) */
+static int32_t x_hat[2 * TCU_N_MAX];    /* a-priori estimate at each tick, Q39 m */
+static int32_t work[TCU_N_MAX + 2 * Q_PAD];
+static int32_t sig[6 * TCU_N_MAX];
+static int32_t u_next[TCU_N_MAX];
+static tcu_nvm_t nvm_image;
+
+const int32_t *tcu_app_input(void) { return u_q; }
+
+/* ---- the learning laws the firmware ships: one entry per law --------------------- */
+typedef void (*law_update_fn)(const tcu_cal_t *c, int32_t *out);
+
+static void law_proposed(const tcu_cal_t *c, int32_t *out)
+{
+    q_proposed(&c->model, c->n_ticks, u_q, y_q20, x_hat, c->y_ref, c->z_ref, c->G, c->G_sh, c->coef,
+               &c->deriv, c->u_min, c->u_max, work, sig, out);
+}
+
+static void law_conventional(const tcu_cal_t *c, int32_t *out)
+{
+    q_conventional(&c->model, c->n_ticks, u_q, y_q20, x_hat, c->y_ref, c->s0, c->s0_sh, c->s1, c->s1_sh,
+                   c->s2_cap, c->q_s2, c->coef, &c->deriv, c->u_min, c->u_max, work, sig, out);
+}
+
+/* norm-optimal in float32 is one more line here once its C kernel exists */
+static const law_update_fn LAWS[] = {law_proposed, law_conventional};
+
+/* ---- conversions, exactly as the host's codec and quantiser -------------------- */
+uint16_t tcu_current_raw(int32_t u)
+{
+    int64_t r;
+    if (u <= 0) return 0;
+    r = ((int64_t)u * 10 + 32768) >> 16;    /* floor(u / 2^16 / 0.1 + 0.5) */
+    return (uint16_t)(r > 12000 ? 12000 : r);
+}
+
+static int64_t floor_div(int64_t a, int64_t b)
+{
+    int64_t q = a / b;
+    return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
+
+int32_t tcu_torque_q(int32_t raw, int q)
+{
+    /* floor(raw 0.05 2^q + 0.5) = floor((raw 2^q + 10) / 20), exactly */
+    return (int32_t)floor_div((int64_t)raw * ((int64_t)1 << q) + 10, 20);
+}
+
+static uint32_t crc32(const void *p, size_t n)
+{
+    const uint8_t *b = p;
+    uint32_t c = 0xFFFFFFFFu;
+    size_t i;
+    int k;
+    for (i = 0; i < n; i++) {
+        c ^= b[i];
+        for (k = 0; k < 8; k++) c = (c & 1u) ? (c >> 1) ^ 0xEDB88320u : c >> 1;
+    }
+    return ~c;
+}
+
+/* ---- frames out ---------------------------------------------------------------- */
+static void send_frame(tcu_app_t *app, uint32_t id, const uint8_t *data, uint8_t dlc, uint16_t data_id)
+{
+    tcu_frame_t f;
+    f.id = id;
+    f.dlc = dlc;
+    f.flags = 0;
+    memcpy(f.data, data, dlc);
+    f.data[0] = e2e_crc(data_id, f.data, dlc, 0);
+    if (hal_can_send(&f) == 0) app->stats.frames_tx++;
+}
+
+static void send_ctrl(tcu_app_t *app, uint8_t request, uint16_t trial, uint16_t ticks)
+{
+    struct clutch_tcu_trial_ctrl_t m;
+    uint8_t d[8];
+    m.trial_ctrl_crc = 0;
+    m.trial_ctrl_counter = app->tx_counter[0];
+    m.trial_ctrl_request = request;
+    m.trial_ctrl_trial = trial;
+    m.trial_ctrl_ticks = ticks;
+    app->tx_counter[0] = (uint8_t)((app->tx_counter[0] + 1u) & 15u);
+    clutch_tcu_trial_ctrl_pack(d, &m, sizeof d);
+    send_frame(app, CLUTCH_TCU_TRIAL_CTRL_FRAME_ID, d, CLUTCH_TCU_TRIAL_CTRL_LENGTH, TCU_E2E_ID_CTRL);
+}
+
+static void send_cmd(tcu_app_t *app)
+{
+    const tcu_cal_t *c = app->cal;
+    struct clutch_tcu_clutch_cmd_t m;
+    uint8_t d[8];
+    m.clutch_cmd_crc = 0;
+    m.clutch_cmd_counter = app->tx_counter[1];
+    /* trial 1 plays the calibrated u_0 as the host encodes it; later trials the learned Q16 input */
+    m.clutch_cmd_current = app->trial == 1 ? c->u0_raw[app->k] : tcu_current_raw(u_q[app->k]);
+    m.clutch_cmd_tick = (uint8_t)(app->k & 63u);
+    app->tx_counter[1] = (uint8_t)((app->tx_counter[1] + 1u) & 15u);
+    clutch_tcu_clutch_cmd_pack(d, &m, sizeof d);
+    send_frame(app, CLUTCH_TCU_CLUTCH_CMD_FRAME_ID, d, CLUTCH_TCU_CLUTCH_CMD_LENGTH, TCU_E2E_ID_CMD);
+}
+
+/* ---- the stored input ------------------------------------------------------------ */
+static int nvm_load(tcu_app_t *app)
+{
+    static tcu_nvm_t slot;
+    const size_t body = offsetof(tcu_nvm_t, crc);
+    unsigned s;
+    int best = -1;
+    for (s = 0; s < 2; s++) {
+        if (nvm_read(s, &slot, sizeof slot) != 0) continue;
+        if (slot.magic != TCU_NVM_MAGIC || slot.version != TCU_NVM_VERSION || slot.cal_id != app->cal->cal_id
+            || slot.n != app->cal->n_ticks || slot.crc != crc32(&slot, body))
+            continue;
+        if (best < 0 || slot.seq > nvm_image.seq) {
+            memcpy(&nvm_image, &slot, sizeof slot);
+            best = (int)s;
+        }
+    }
+    return best;
+}
+
+static void nvm_store(tcu_app_t *app)
+{
+    nvm_image.magic = TCU_NVM_MAGIC;
+    nvm_image.version = TCU_NVM_VERSION;
+    nvm_image.cal_id = app->cal->cal_id;
+    nvm_image.seq = ++app->nvm_seq;
+    nvm_image.next_trial = app->trial;
+    nvm_image.n = app->cal->n_ticks;
+    memcpy(nvm_image.u, u_q, sizeof(int32_t) * app->cal->n_ticks);
+    nvm_image.crc = crc32(&nvm_image, offsetof(tcu_nvm_t, crc));
+    /* A/B slots by sequence: a write cut short leaves the other slot intact */
+    (void)nvm_write(nvm_image.seq & 1u, &nvm_image, sizeof nvm_image);
+}
+
+/* ---- the state machine ------------------------------------------------------------ */
+void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal)
+{
+    memset(app, 0, sizeof *app);
+    app->cal = cal;
+    e2e_sup_init(&app->sup_meas, 2, 0);
+    e2e_sup_init(&app->sup_status, 15, 0);
+    e2e_sup_init(&app->sup_bench, 15, 0);
+    app->state = TCU_WAIT_ECU;
+    if (nvm_load(app) >= 0) {
+        app->trial = nvm_image.next_trial;
+        app->nvm_seq = nvm_image.seq;
+        memcpy(u_q, nvm_image.u, sizeof(int32_t) * cal->n_ticks);
+        app->stats.resumed_at = app->trial;
+    } else {
+        app->trial = 1;
+        memcpy(u_q, cal->u0, sizeof(int32_t) * cal->n_ticks);
+    }
+    if (app->trial > cal->iterations) app->state = TCU_FINISHED;
+}
+
+static void start_trial(tcu_app_t *app, uint64_t now)
+{
+    app->state = TCU_STARTING;
+    app->retries = 0;
+    send_ctrl(app, CLUTCH_TCU_TRIAL_CTRL_TRIAL_CTRL_REQUEST_START_CHOICE, app->trial, app->cal->n_ticks);
+    app->retry_at_us = now + app->cal->retry_us;
+    app->deadline_us = now + app->cal->answer_timeout_us;
+}
+
+static void command_tick(tcu_app_t *app, uint64_t now)
+{
+    app->got_meas = 0;
+    app->got_bench = !app->cal->expect_bench_truth;
+    app->retries = 0;
+    send_cmd(app);
+    app->retry_at_us = now + app->cal->retry_us;
+    app->deadline_us = now + app->cal->answer_timeout_us;
+}
+
+static void discard(tcu_app_t *app, int why, uint64_t now)
+{
+    send_ctrl(app, CLUTCH_TCU_TRIAL_CTRL_TRIAL_CTRL_REQUEST_ABORT_CHOICE, app->trial, 0);
+    app->last_discard = (uint8_t)why;
+    app->stats.discards[why]++;
+    app->stats.trials_discarded++;
+    if (++app->discards_in_row >= app->cal->max_discards) {
+        app->state = TCU_STOPPED;
+        return;
+    }
+    start_trial(app, now);      /* the same trial, the same input */
+}
+
+static void learn(tcu_app_t *app)
+{
+    const tcu_cal_t *c = app->cal;
+    int32_t i;
+    LAWS[c->law](c, u_next);
+    if (c->update_filter) {
+        q_filtfilt(u_next, c->n_ticks, c->coef_update, work, u_next);
+        for (i = 0; i < c->n_ticks; i++)
+            u_next[i] = u_next[i] < c->u_min ? c->u_min : (u_next[i] > c->u_max ? c->u_max : u_next[i]);
+    }
+    memcpy(u_q, u_next, sizeof(int32_t) * c->n_ticks);
+}
+
+static void trial_done(tcu_app_t *app, uint64_t now)
+{
+    app->stats.trials_done++;
+    app->discards_in_row = 0;
+    if (app->trial < app->cal->iterations) learn(app);
+    app->trial++;
+    nvm_store(app);
+    if (app->trial > app->cal->iterations)
+        app->state = TCU_FINISHED;
+    else
+        start_trial(app, now);
+}
+
+static void tick_answered(tcu_app_t *app, uint64_t now, int32_t y_raw)
+{
+    const tcu_cal_t *c = app->cal;
+    unsigned k = app->k;
+    hal_probe_tick(1);
+    x_hat[2 * k] = app->obs.x1;
+    x_hat[2 * k + 1] = app->obs.x2;
+    y_q20[k] = tcu_torque_q(y_raw, 20);
+    q_observer_step(&c->model, &c->gain, &app->obs, u_q[k], tcu_torque_q(y_raw, 16));
+    app->stats.ticks++;
+    if (k + 1u < c->n_ticks) {
+        app->k++;
+        command_tick(app, now);
+    } else {
+        app->state = TCU_WAIT_DONE;
+        app->deadline_us = now + c->answer_timeout_us;
+    }
+    hal_probe_tick(0);
+}
+
+static int32_t pending_y;   /* the measurement of tick k, until its bench truth is in */
+
+static void on_frame(tcu_app_t *app, const tcu_frame_t *f, uint64_t now)
+{
+    uint8_t counter;
+    int v = e2e_frame_verdict(f, &counter);
+    if (v == E2E_NOT_OURS) return;
+    if (f->id == CLUTCH_ECU_CLUTCH_MEAS_FRAME_ID) {
+        struct clutch_ecu_clutch_meas_t m;
+        v = e2e_sup_check(&app->sup_meas, v, 1, counter, now);
+        if (v != E2E_OK) { app->stats.refused[v]++; return; }
+        clutch_ecu_clutch_meas_unpack(&m, f->data, f->dlc);
+        if (app->state == TCU_RUNNING && !app->got_meas && m.clutch_meas_tick == (app->k & 31u)) {
+            app->got_meas = 1;
+            pending_y = m.clutch_meas_torque;
+        }
+    } else if (f->id == CLUTCH_ECU_BENCH_TRUTH_FRAME_ID) {
+        struct clutch_ecu_bench_truth_t m;
+        v = e2e_sup_check(&app->sup_bench, v, 0, 0, now);
+        if (v != E2E_OK) { app->stats.refused[v]++; return; }
+        clutch_ecu_bench_truth_unpack(&m, f->data, f->dlc);   /* for the bench only: never used */
+        if (app->state == TCU_RUNNING && app->got_meas && !app->got_bench && m.bench_tick == (app->k & 7u))
+            app->got_bench = 1;
+    } else if (f->id == CLUTCH_ECU_STATUS_FRAME_ID) {
+        struct clutch_ecu_status_t m;
+        v = e2e_sup_check(&app->sup_status, v, 1, counter, now);
+        if (v != E2E_OK) { app->stats.refused[v]++; return; }
+        clutch_ecu_status_unpack(&m, f->data, f->dlc);
+        app->ecu_state = m.status_state;
+        app->ecu_trial = m.status_trial;
+        switch (app->state) {
+        case TCU_WAIT_ECU:
+            start_trial(app, now);
+            break;
+        case TCU_STARTING:
+            if (m.status_trial == app->trial && m.status_state == CLUTCH_ECU_STATUS_STATUS_STATE_RUNNING_CHOICE) {
+                app->k = 0;
+                app->obs.x1 = app->cal->x1_0;
+                app->obs.x2 = app->cal->x2_0;
+                app->obs.hstep = app->cal->hstep;
+                app->obs.x1_max = app->cal->x1_max;
+                app->obs.x2_max = app->cal->x2_max;
+                app->obs.substeps = app->cal->substeps;
+                e2e_sup_restart(&app->sup_meas, now);
+                app->state = TCU_RUNNING;
+                command_tick(app, now);
+            }
+            break;
+        case TCU_RUNNING:
+        case TCU_WAIT_DONE:
+            if (m.status_trial != app->trial || m.status_state == CLUTCH_ECU_STATUS_STATUS_STATE_IDLE_CHOICE
+                || m.status_state >= CLUTCH_ECU_STATUS_STATUS_STATE_SAFE_STATE_CHOICE) {
+                discard(app, TCU_DISCARD_ECU_LEFT, now);
+            } else if (app->state == TCU_WAIT_DONE && m.status_state == CLUTCH_ECU_STATUS_STATUS_STATE_DONE_CHOICE) {
+                trial_done(app, now);
+            }
+            break;
+        default:
+            break;
+        }
+    }
+}
+
+void tcu_app_poll(tcu_app_t *app)
+{
+    tcu_frame_t f;
+    uint64_t now;
+    while (hal_can_poll(&f) > 0) {
+        app->stats.frames_rx++;
+        now = hal_time_us();
+        on_frame(app, &f, now);
+        if (app->state == TCU_RUNNING && app->got_meas && app->got_bench) tick_answered(app, now, pending_y);
+    }
+    now = hal_time_us();
+    switch (app->state) {
+    case TCU_RUNNING:
+        if (e2e_sup_poll(&app->sup_meas, now) == E2E_INVALID) {
+            discard(app, TCU_DISCARD_MEAS_INVALID, now);
+            break;
+        }
+        /* fall through */
+    case TCU_STARTING:
+        if (now >= app->deadline_us) {
+            discard(app, TCU_DISCARD_TIMEOUT, now);
+        } else if (now >= app->retry_at_us) {
+            if (app->retries >= app->cal->max_retries) {
+                if (app->state == TCU_RUNNING) discard(app, TCU_DISCARD_MEAS_MISSING, now);
+                break;      /* a start keeps waiting until the deadline */
+            }
+            app->retries++;
+            app->stats.retries++;
+            if (app->state == TCU_RUNNING)
+                send_cmd(app);
+            else
+                send_ctrl(app, CLUTCH_TCU_TRIAL_CTRL_TRIAL_CTRL_REQUEST_START_CHOICE, app->trial, app->cal->n_ticks);
+            app->retry_at_us = now + app->cal->retry_us;
+        }
+        break;
+    case TCU_WAIT_DONE:
+        if (now >= app->deadline_us) discard(app, TCU_DISCARD_TIMEOUT, now);
+        break;
+    default:
+        break;
+    }
+}

@@ -1,0 +1,88 @@
+/* The TCU application (issue 16): the node of docs/bus.md "The TCU node" in
+ * lockstep, with the observer, the learning update between trials and the
+ * stored input that survives a restart.  Single-threaded and non-blocking:
+ * the platform's main loop calls tcu_app_poll() as often as it can; the
+ * application reaches its platform only through tcu_hal.h. */
+#ifndef TCU_APP_H
+#define TCU_APP_H
+
+#include <stdint.h>
+
+#include "e2e.h"
+#include "q_kernels.h"
+#include "tcu_cal.h"
+
+enum tcu_state {
+    TCU_WAIT_ECU = 0,   /* no valid ECU_Status yet (SPEC 8.3 start-up) */
+    TCU_STARTING,       /* start sent, waiting for running of this trial */
+    TCU_RUNNING,        /* tick k commanded, waiting for its measurement (and bench truth) */
+    TCU_WAIT_DONE,      /* last tick answered, waiting for done */
+    TCU_FINISHED,       /* every trial of the run learned */
+    TCU_STOPPED         /* the same trial discarded max_discards times in a row */
+};
+
+/** Why a trial was discarded (never learned from, repeated with the same input). */
+enum tcu_discard {
+    TCU_DISCARD_NONE = 0,
+    TCU_DISCARD_ECU_LEFT,       /* ECU_Status idle / safe_state / fault / another trial */
+    TCU_DISCARD_MEAS_INVALID,   /* 3 refused ECU_ClutchMeas in a row */
+    TCU_DISCARD_MEAS_MISSING,   /* no measurement after max_retries resends */
+    TCU_DISCARD_TIMEOUT,        /* no expected answer within answer_timeout_us */
+    TCU_DISCARDS
+};
+
+/** What survives a restart (nvm slots 0/1, written after every learning
+ *  update, the newer valid one wins): the input of the next trial and its number. */
+typedef struct tcu_nvm {
+    uint32_t magic, version, cal_id, seq;
+    uint16_t next_trial, n;
+    int32_t u[TCU_N_MAX];       /* Q16 mA */
+    uint32_t crc;               /* CRC-32 of everything above */
+} tcu_nvm_t;
+
+enum { TCU_NVM_MAGIC = 0x4C554354u /* "TCUL" */, TCU_NVM_VERSION = 1 };
+
+typedef struct tcu_stats {
+    uint32_t ticks;             /* observer steps */
+    uint32_t trials_done, trials_discarded;
+    uint32_t discards[TCU_DISCARDS];
+    uint32_t refused[E2E_VERDICTS + 1];  /* per verdict, over every supervised message */
+    uint32_t retries, frames_rx, frames_tx;
+    uint32_t resumed_at;        /* trial the run resumed at from the nvm (0: fresh) */
+} tcu_stats_t;
+
+typedef struct tcu_app {
+    const tcu_cal_t *cal;
+    uint8_t state;
+    uint16_t trial;             /* the trial being played (1-based) */
+    uint16_t k;                 /* the tick commanded */
+    uint8_t got_meas, got_bench, retries, discards_in_row;
+    uint8_t ecu_state;          /* of the last valid ECU_Status */
+    uint16_t ecu_trial;
+    uint8_t tx_counter[2];      /* alive counters: TCU_TrialCtrl, TCU_ClutchCmd */
+    uint64_t retry_at_us, deadline_us;
+    uint32_t nvm_seq;
+    e2e_sup_t sup_meas, sup_status, sup_bench;
+    QObsState obs;
+    tcu_stats_t stats;
+    uint8_t last_discard;
+} tcu_app_t;
+
+/** Start (or restart): load the stored input if it belongs to this calibration. */
+void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal);
+/** Handle every received frame and what time has made due; never blocks. */
+void tcu_app_poll(tcu_app_t *app);
+
+/** Q16 mA -> ClutchCmd_Current raw (0.1 mA), round half up, as the host's codec encodes it. */
+uint16_t tcu_current_raw(int32_t u_q16);
+/** ClutchMeas_Torque raw (0.05 N m) -> Q(q) N m, round half up, as the host quantises it (q = 16, 20). */
+int32_t tcu_torque_q(int32_t raw, int q);
+
+/** The learned input of the next trial (Q16 mA), owned by the application. */
+const int32_t *tcu_app_input(void);
+
+/** Profiling hook of the platform around the per-tick work (observer step and
+ *  next command): phase 1 before, 0 after; empty on a production build. */
+void hal_probe_tick(int phase);
+
+#endif

@@ -1,0 +1,56 @@
+/* The calibration image: everything the firmware knows of its clutch, its
+ * reference and its law, as integers in the Q-formats of
+ * ilc_core/csrc/q_kernels.h.  Generated at build time from the run's
+ * configuration (clutch_ilc/tcu/firmware.py, calibration()), the same
+ * quantisation the host's `--kernel q` applies, so host and target start
+ * from the same numbers.  On a production TCU this is the calibration
+ * flash sector. */
+#ifndef TCU_CAL_H
+#define TCU_CAL_H
+
+#include <stdint.h>
+
+#include "q_kernels.h"
+
+#ifndef TCU_N_MAX
+#define TCU_N_MAX 400       /* ticks per trial the static buffers hold */
+#endif
+
+/** Learning laws the firmware ships (index into tcu_app.c's LAWS table). */
+enum tcu_law_id { TCU_LAW_PROPOSED = 0, TCU_LAW_CONVENTIONAL = 1 };
+
+typedef struct tcu_cal {
+    uint32_t cal_id;            /* digest of this image: a stored input of another one is not resumed */
+    uint16_t n_ticks;           /* N <= TCU_N_MAX */
+    uint16_t iterations;        /* trials of the run */
+    uint8_t law;                /* enum tcu_law_id */
+    uint8_t expect_bench_truth; /* wait for ECU_BenchTruth after each measurement (a simulated ECU) */
+    uint32_t retry_us;          /* lockstep: resend a command (or start) unanswered for this long */
+    uint8_t max_retries;        /* ... this many times, then give the trial up */
+    uint32_t answer_timeout_us; /* no expected answer for this long: abort */
+    uint8_t max_discards;       /* the same trial discarded this many times in a row: stop */
+    /* observer (docs/algorithms.md 1) */
+    QModel model;
+    QGain gain;
+    int32_t x1_0, x2_0;         /* Q39 initial estimate of every trial */
+    int32_t hstep, x1_max, x2_max;
+    int substeps;
+    /* learning update */
+    const int32_t *u0;          /* (N,) Q16 mA initial input */
+    const uint16_t *u0_raw;     /* (N,) its ClutchCmd_Current raw values (0.1 mA), as the host encodes them */
+    const int32_t *y_ref;       /* (3, N) Q20 / Q8 / Q4 */
+    const int32_t *z_ref;       /* (3, N) Q39 / Q30 / Q20 */
+    const int32_t *G;           /* (6, N) proposed gains, mantissas */
+    int G_sh[6];
+    int32_t coef[5];            /* error Q-filter, Q30 */
+    QDeriv deriv;
+    int32_t u_min, u_max;       /* Q16 mA */
+    int32_t s0, s1, s2_cap;     /* conventional */
+    int s0_sh, s1_sh, q_s2;
+    uint8_t update_filter;      /* 1: zero-phase Q-filter on the update (coef_update) */
+    int32_t coef_update[5];
+} tcu_cal_t;
+
+extern const tcu_cal_t TCU_CAL;
+
+#endif
