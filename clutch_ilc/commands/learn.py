@@ -36,10 +36,11 @@ def _common(p) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="seed of the measurement noise, overrides [noise] seed")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration")
-    p.add_argument("--kernel", choices=("f64", "q", "target"), default="f64",
+    p.add_argument("--kernel", choices=("f64", "q", "target"), default=None,
                    help="controller kernels: float64 (default); q = fixed point (observer, proposed, "
                         "conventional and plead; norm-optimal stays float64); target = the arithmetic "
-                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md)")
+                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md); "
+                        "--tcu sil/pil run the firmware's (q)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, metavar="DIR",
@@ -72,6 +73,11 @@ def add_subparser(sub) -> None:
     p.add_argument("--method", choices=METHODS, default=None, help="learning law (default: proposed)")
     p.add_argument("--out", type=Path, default=Path("runs/learn"), metavar="DIR",
                    help="output directory (default: runs/learn)")
+    p.add_argument("--tcu", choices=("python", "sil", "pil"), default="python",
+                   help="which TCU learns: python (default: the TCU node of this package), sil (the C "
+                        "firmware of tcu_firmware/ built for this host) or pil (the firmware built for the "
+                        "Cortex-M4F, run in qemu-system-arm -M mps2-an386); sil and pil reach the "
+                        "in-process ECU over SLCAN on 127.0.0.1, in lockstep, in fixed point")
     _common(p)
     p.set_defaults(func=run_learn)
 
@@ -322,7 +328,7 @@ def _learn_all(cfg, methods, out, args, shared, trials, results, setups) -> tupl
         write_method_files(out, res, setup.reference.torque, setup.reference.piston_position)
         if hasattr(source, "timing"):
             bus_summary[name] = source.timing()
-    extra = {"trial_path": trials.describe()}
+    extra = {"trial_path": trials.describe(), "tcu": {"kind": "python", "kernel": args.kernel}}
     if bus_summary and args.realtime:  # lockstep timing is the machine's, not the run's: run.json only
         extra["bus_timing"] = bus_summary
     if args.no_bench_truth and not args.no_bus:
@@ -363,11 +369,24 @@ def format_table(summary: dict) -> str:
 
 
 def run_learn(args) -> int:
+    if args.tcu != "python":
+        from clutch_ilc.commands import _firmware
+        _firmware.check_args(args)
     cfg, methods, out = _resolve(args, [args.method] if args.method else None)
     methods = methods or ["proposed"]
     if len(methods) != 1:
         raise ConfigError(f"--resume {out}: that is a compare run of {','.join(methods)}; resume it with compare")
     out = _prepare_out(out, args)
+    if args.tcu != "python":
+        summary = _firmware.run_firmware_learn(args, cfg, methods, out)
+        print(format_table(summary))
+        t = summary["tcu"]
+        print(f"tcu: {t['kind']} on {t['on']}; {t['lockstep_ticks_per_s']} ticks/s; ECU bad frames "
+              f"{t['ecu']['bad_frames']}" + (f"; {t['instructions_per_tick']} instructions per tick"
+                                             if "instructions_per_tick" in t else ""))
+        print(f"wrote {out}/summary.json, config.toml, run.json, {methods[0]}/")
+        return 0
+    args.kernel = args.kernel or "f64"
     summary = _run(cfg, methods, out, args)
     print(format_table(summary))
     _print_bus(summary)
@@ -384,6 +403,7 @@ def run_compare(args) -> int:
         if unknown or not asked:
             raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown) or '(none)'} "
                               f"(known: {', '.join(METHODS)})")
+    args.kernel = args.kernel or "f64"
     cfg, methods, out = _resolve(args, asked)
     methods = methods or list(DEFAULT_COMPARE)
     out = _prepare_out(out, args)

@@ -137,8 +137,9 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True) -> tuple[s
     idx_scale, idx_q = fp.coefficient((gains.points - 1) / gains.x1_max)
     hstep = int(quantize(obs.Ts / obs.substeps, "t"))
     x0 = np.asarray(obs.x_hat0, float)
-    yr = np.vstack([quantize(inner.y_ref[j], fp.Y_REF_Q[j]) for j in range(3)])
-    zr = np.vstack([quantize(inner.z_ref[j], fp.Z_REF_Q[j]) for j in range(3)])
+    # the kernels read y_d and z_d, z_d' only (q_kernels.h): the rows they never read stay out of flash
+    yr = quantize(inner.y_ref[0], fp.Y_REF_Q[0])
+    zr = np.vstack([quantize(inner.z_ref[j], fp.Z_REF_Q[j]) for j in range(2)])
     if method == "proposed":
         Gm, Gsh = fp.quantize_gain_rows(inner._G)
         s0m = s0sh = s1m = s1sh = cap = q_s2 = 0
@@ -226,7 +227,7 @@ def build_sil(cal_source: Path, *, extra_flags=()) -> Path:
     return bt.build("tcu_sil", "gcc", srcs, INCLUDES, bt.WARN + ("-O2",) + tuple(extra_flags))
 
 
-def build_pil(cal_source: Path, opt: str = "-O2") -> Path:
+def build_pil(cal_source: Path, opt: str = "-Os") -> Path:
     """The Cortex-M4F ELF (tcu_firmware/platform/mps2_an386) with this calibration."""
     _check_tools("pil")
     srcs = APP_SOURCES + [MPS2 / "main_mps2.c", Path(cal_source)]
@@ -282,11 +283,13 @@ class FirmwareProcess:
     def command(self, port: int) -> list[str]:
         if self.kind == "sil":
             return [str(self.image), str(port), str(self.nvm_dir)]
-        # UART0 on a chardev socket (server, waits for the SLCAN client), semihosting on
-        # stdout, no network device; the firmware's nvm files live in nvm_dir (its cwd)
+        # UART0 on a chardev socket on 127.0.0.1 (server; the guest runs at once: QEMU's CMSDK
+        # UART never re-reads a socket whose bytes came before the guest enabled its receiver,
+        # so the client connects only after the firmware's boot line), semihosting on stdout,
+        # no network (-net none: the board's own NIC has no backend); nvm files in nvm_dir (cwd)
         extra = ["-icount", "shift=0,align=off,sleep=off"] if self.icount else []
-        return ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-nic", "none",
-                "-chardev", f"socket,id=can0,host=127.0.0.1,port={port},server=on,wait=on,nodelay=on",
+        return ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-net", "none",
+                "-chardev", f"socket,id=can0,host=127.0.0.1,port={port},server=on,wait=off,nodelay=on",
                 "-serial", "chardev:can0",
                 "-semihosting-config", "enable=on,target=native,chardev=sh0", "-chardev", "stdio,id=sh0,signal=off",
                 *extra, "-kernel", str(self.image)]
@@ -306,8 +309,15 @@ class FirmwareProcess:
             self.port = int(line.split()[1])
         else:
             self.port = _free_port()
+            start_at = self.log_path.stat().st_size
             self.proc = subprocess.Popen(self.command(self.port), stdout=self._log, stderr=self._log,
                                          stdin=subprocess.DEVNULL, cwd=self.nvm_dir)
+            deadline = time.monotonic() + timeout_s
+            while b"tcu state=" not in self.log_path.read_bytes()[start_at:]:
+                if self.proc.poll() is not None or time.monotonic() > deadline:
+                    self.stop()
+                    raise FirmwareError(f"the PIL firmware did not boot in QEMU (log: {self.log_path})")
+                time.sleep(0.02)
         deadline = time.monotonic() + timeout_s
         while True:
             try:

@@ -119,6 +119,15 @@ def learn_with_firmware(fw, ecu_factory, method: str, torque_ref, piston_ref, u0
     """
     watch = LinkWatch()
     bus = RecordingBus(fw.bus, watch)
+    try:
+        return _serve(fw, bus, watch, ecu_factory, method, torque_ref, u0, iterations, resume, on_trial,
+                      checkpoint, stall_s, kill_at_trial)
+    finally:
+        bus._is_shutdown = True   # the link is the firmware process's: FirmwareProcess.stop closes it
+
+
+def _serve(fw, bus, watch, ecu_factory, method, torque_ref, u0, iterations, resume, on_trial, checkpoint,
+           stall_s, kill_at_trial):
     node = ecu_factory(bus, lambda plant: RecordingPlant(plant, watch))
     keep = set(default_snapshots(iterations))
     if resume is not None:
@@ -143,7 +152,7 @@ def learn_with_firmware(fw, ecu_factory, method: str, torque_ref, piston_ref, u0
         while len(watch.abandoned) > seen_abandoned:
             a = watch.abandoned[seen_abandoned]
             seen_abandoned += 1
-            if a.trial > done:
+            if a.trial > done and a.current:   # a start sent twice restarts an attempt with no tick
                 result.discarded.append({"trial": a.trial, "reason": "abandoned_by_tcu"})
         while watch.completed:
             a = watch.completed.pop(0)

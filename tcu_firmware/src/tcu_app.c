@@ -329,10 +329,7 @@ void tcu_app_poll(tcu_app_t *app)
         if (now >= app->deadline_us) {
             discard(app, TCU_DISCARD_TIMEOUT, now);
         } else if (now >= app->retry_at_us) {
-            if (app->retries >= app->cal->max_retries) {
-                if (app->state == TCU_RUNNING) discard(app, TCU_DISCARD_MEAS_MISSING, now);
-                break;      /* a start keeps waiting until the deadline */
-            }
+            if (app->retries >= app->cal->max_retries) break;   /* wait for the deadline (SPEC 8.3: 2 s) */
             app->retries++;
             app->stats.retries++;
             if (app->state == TCU_RUNNING)

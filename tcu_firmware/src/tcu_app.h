@@ -26,8 +26,7 @@ enum tcu_discard {
     TCU_DISCARD_NONE = 0,
     TCU_DISCARD_ECU_LEFT,       /* ECU_Status idle / safe_state / fault / another trial */
     TCU_DISCARD_MEAS_INVALID,   /* 3 refused ECU_ClutchMeas in a row */
-    TCU_DISCARD_MEAS_MISSING,   /* no measurement after max_retries resends */
-    TCU_DISCARD_TIMEOUT,        /* no expected answer within answer_timeout_us */
+    TCU_DISCARD_TIMEOUT,        /* no expected answer within answer_timeout_us (2 s), resent max_retries times */
     TCU_DISCARDS
 };
 

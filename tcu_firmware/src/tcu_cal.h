@@ -38,8 +38,8 @@ typedef struct tcu_cal {
     /* learning update */
     const int32_t *u0;          /* (N,) Q16 mA initial input */
     const uint16_t *u0_raw;     /* (N,) its ClutchCmd_Current raw values (0.1 mA), as the host encodes them */
-    const int32_t *y_ref;       /* (3, N) Q20 / Q8 / Q4 */
-    const int32_t *z_ref;       /* (3, N) Q39 / Q30 / Q20 */
+    const int32_t *y_ref;       /* (1, N) Q20 y_d: the only row the kernels read (q_kernels.h) */
+    const int32_t *z_ref;       /* (2, N) Q39 z_d, Q30 z_d': the rows q_proposed reads */
     const int32_t *G;           /* (6, N) proposed gains, mantissas */
     int G_sh[6];
     int32_t coef[5];            /* error Q-filter, Q30 */
