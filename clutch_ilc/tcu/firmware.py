@@ -54,7 +54,7 @@ CACHE = bt.CACHE / "tcu_firmware"
 #: when its float32 C kernel exists (one entry on each side)
 FIRMWARE_LAWS = {"proposed": 0, "conventional": 1}
 
-APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "slcan.c", SRC / "tcu_report.c", GENERATED / "clutch.c"] + \
+APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c", GENERATED / "clutch.c"] + \
     [bt.CSRC / s for s in bt.FIXED_SOURCES]
 INCLUDES = [SRC, GENERATED, bt.CSRC]
 INSTALL_HINT = bt.INSTALL_HINT
@@ -238,7 +238,7 @@ def build_e2e_library() -> Path:
     """A host shared library of the firmware's E2E, supervision, SLCAN and conversions
     (for the comparisons with can_bridge in tests/tcu_firmware)."""
     _check_tools("sil")
-    srcs = [SRC / "e2e.c", SRC / "slcan.c", GENERATED / "clutch.c", FIRMWARE / "tests" / "e2e_probe.c"]
+    srcs = [SRC / "e2e.c", SRC / "slcan.c", SRC / "convert.c", GENERATED / "clutch.c", FIRMWARE / "tests" / "e2e_probe.c"]
     return bt.build("libtcu_e2e.so", "gcc", srcs, INCLUDES, bt.WARN + ("-O2", "-fPIC", "-shared"))
 
 

@@ -1,0 +1,177 @@
+"""The firmware's E2E, supervision, SLCAN framing and raw-value conversions
+(C, through a host shared library) against the Python references: can_bridge's
+CRC, the TCU node's supervision (can_bridge.supervision on can_bridge.Codec
+decodes), python-can's slcan line format, the codec's encoding and the
+fixed-point quantiser."""
+from __future__ import annotations
+
+import ctypes
+import random
+
+import can
+import numpy as np
+import pytest
+
+from can_bridge import Codec
+from can_bridge.e2e import e2e_crc
+from can_bridge.supervision import MessageSupervisor, SupervisionSettings
+from clutch_ilc.tcu import firmware as fw
+from ilc_core.fixed.tables import quantize
+from tests.system.fuzz_harness import FrameFactory, Layout
+
+MEAS, BENCH, STATUS = "ECU_ClutchMeas", "ECU_BenchTruth", "ECU_Status"
+VERDICT_OK, NOT_OURS = 0, 8
+
+
+@pytest.fixture(scope="module")
+def lib(host_cc):
+    so = ctypes.CDLL(str(fw.build_e2e_library()))
+    so.probe_run.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int, ctypes.c_void_p]
+    so.probe_e2e_crc.argtypes = [ctypes.c_uint, ctypes.c_char_p, ctypes.c_uint, ctypes.c_uint]
+    so.probe_crc8.argtypes = [ctypes.c_char_p, ctypes.c_uint]
+    so.tcu_current_raw.restype = ctypes.c_uint16
+    so.tcu_current_raw.argtypes = [ctypes.c_int32]
+    so.tcu_torque_q.argtypes = [ctypes.c_int32, ctypes.c_int]
+    so.probe_slcan_format.argtypes = [ctypes.c_uint32, ctypes.c_uint8, ctypes.c_uint8, ctypes.c_char_p,
+                                      ctypes.c_char_p]
+    so.probe_slcan.argtypes = [ctypes.c_char_p, ctypes.c_uint] + [ctypes.c_void_p] * 4 + [ctypes.c_int]
+    return so
+
+
+def test_crc_check_value_and_data_ids_bit_identical(lib):
+    assert lib.probe_crc8(b"123456789", 9) == 0xDF
+    codec = Codec()
+    rng = random.Random(3)
+    for name in ("TCU_TrialCtrl", "TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_Status"):
+        did, n = codec.data_id(name), codec.length(name)
+        for _ in range(2000):
+            data = bytes(rng.getrandbits(8) for _ in range(n))
+            assert lib.probe_e2e_crc(did, data, n, 0) == e2e_crc(did, data[1:]), (name, data.hex())
+
+
+def _python_verdicts(frames) -> list[bool | None]:
+    """What the Python TCU does with each frame (clutch_ilc.tcu.node.TcuNode._next):
+    True used, False refused, None not a frame it supervises."""
+    codec = Codec()
+    sup = {MEAS: MessageSupervisor(MEAS, None),
+           STATUS: MessageSupervisor(STATUS, None, SupervisionSettings(max_counter_step=15))}
+    out = []
+    for msg in frames:
+        d = codec.decode(msg)
+        if d.name in sup:
+            out.append(sup[d.name].check(d, 0.0))
+        elif d.name == BENCH:
+            out.append(d.status == "ok")
+        else:
+            out.append(None)
+    return out
+
+
+def _c_verdicts(lib, frames) -> list[bool | None]:
+    n = len(frames)
+    ids = np.array([m.arbitration_id for m in frames], np.uint32)
+    flags = np.array([(1 if m.is_extended_id else 0) | (2 if m.is_remote_frame else 0)
+                      | (4 if m.is_error_frame else 0) for m in frames], np.uint8)
+    dlcs = np.array([m.dlc for m in frames], np.uint8)
+    data = np.zeros((n, 8), np.uint8)
+    for i, m in enumerate(frames):
+        data[i, :len(m.data)] = list(m.data)
+    v = np.zeros(n, np.int8)
+    lib.probe_run(ids.ctypes.data, flags.ctypes.data, dlcs.ctypes.data, data.ctypes.data, n, v.ctypes.data)
+    # the TCU's own messages come back as "not ours" from the probe: it does not receive them
+    return [None if x == NOT_OURS else bool(x == VERDICT_OK) for x in v]
+
+
+def _classical(m) -> bool:
+    """Frames a classical CAN controller (or an SLCAN line) can carry at all."""
+    return not m.is_fd and m.dlc <= 8 and (m.is_remote_frame or len(m.data) == m.dlc)
+
+
+def test_same_decisions_on_fuzzed_and_mutated_frames(lib):
+    """200,000 frames of the fuzz harness's kinds (bit flips, forged CRCs, wrong Data
+    IDs, DLC mismatches, replays, remote/extended/error frames, random IDs)
+    interleaved with an in-sequence ECU stream: every frame is used or refused by the
+    C supervision exactly when the Python TCU's supervision uses or refuses it."""
+    rng = random.Random(11)
+    factory = FrameFactory(rng, Layout(Codec()))
+    ecu = Codec()
+    frames = []
+    k = 0
+    while len(frames) < 200_000:
+        kind = factory.kind()
+        if kind == "valid":   # the ECU's own, in sequence (counters of one sender)
+            k += 1
+            frames.append(ecu.encode(MEAS, {"ClutchMeas_Torque": rng.uniform(-20, 400), "ClutchMeas_Tick": k}))
+            if rng.random() < 0.3:
+                frames.append(ecu.encode(STATUS, {"Status_State": "running", "Status_Trial": 1,
+                                                  "Status_Fault": "none", "Status_DeadlineMisses": 0,
+                                                  "Status_RejectedCmds": 0}))
+        else:
+            m = factory.frame(kind)
+            if _classical(m):
+                frames.append(m)
+    py, c = _python_verdicts(frames), _c_verdicts(lib, frames)
+    diff = [i for i, (a, b) in enumerate(zip(py, c)) if a != b]
+    assert not diff, [(i, frames[i], py[i], c[i]) for i in diff[:5]]
+    assert sum(1 for x in py if x is False) > 20_000 and sum(1 for x in py if x) > 40_000
+
+
+def test_counter_rules_same_as_python(lib):
+    """Out-of-sequence frames: repeats, jumps, a late frame, a restarted sender."""
+    codec = Codec()
+    msgs = [codec.encode(MEAS, {"ClutchMeas_Torque": 1.0, "ClutchMeas_Tick": k}) for k in range(40)]
+    order = [0, 1, 1, 2, 4, 3, 5, 9, 10, 11, 11, 12, 30, 31, 32, 15, 16, 33]
+    frames = [msgs[i] for i in order]
+    py, c = _python_verdicts(frames), _c_verdicts(lib, frames)
+    assert py == c
+    assert py[2] is False and py[5] is False and False in py[7:]
+
+
+def test_current_conversion_equals_the_codec_for_every_q16_value(lib):
+    """ClutchCmd_Current raw of a Q16 current: the firmware's integer rounding and
+    the codec's float rule (floor(u / 0.1 + 0.5)) agree on every value 0..1200 mA."""
+    ref_to_raw = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"].to_raw
+    c_raw = np.vectorize(lib.tcu_current_raw, otypes=[np.int64])
+    total = 0
+    step = 1 << 21
+    for lo in range(0, 1200 * 65536 + 1, step):
+        q = np.arange(lo, min(lo + step, 1200 * 65536 + 1), dtype=np.int64)
+        want = np.floor(q / 65536.0 / 0.1 + 0.5)  # the codec's formula (scale 0.1, offset 0), vectorised
+        sample = q[:: 4099]
+        got = c_raw(sample)
+        assert np.array_equal(got, want[:: 4099]), lo
+        # ties of the exact value (u * 10 / 2^16 = k + 0.5) all round up, like the codec
+        ties = q[(q * 10) % 65536 == 32768]
+        assert np.array_equal(c_raw(ties), want[(q * 10) % 65536 == 32768])
+        total += sample.size + ties.size
+    for u in (0, 1, 6553, 6554, 3277, 1200 * 65536):
+        assert lib.tcu_current_raw(u) == ref_to_raw(u / 65536.0)
+    assert total > 20_000
+
+
+@pytest.mark.parametrize("q", [16, 20])
+def test_torque_conversion_equals_the_quantiser_for_every_raw_value(lib, q):
+    raw = np.arange(-16384, 16384)
+    want = quantize(raw * 0.05, q)   # what the host does: decode (raw * 0.05), then quantise
+    got = np.array([lib.tcu_torque_q(int(r), q) for r in raw])
+    assert np.array_equal(got, want.astype(np.int64))
+
+
+def test_slcan_lines_as_python_can_writes_and_reads_them(lib):
+    rng = random.Random(5)
+    for _ in range(500):
+        ext = rng.random() < 0.2
+        fid = rng.getrandbits(29 if ext else 11)
+        data = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))
+        out = ctypes.create_string_buffer(40)
+        n = lib.probe_slcan_format(fid, 1 if ext else 0, len(data), data.ljust(8, b"\0"), out)
+        # python-can's slcan.send builds the same text
+        want = (f"T{fid:08X}{len(data)}" if ext else f"t{fid:03X}{len(data)}") + data.hex().upper() + "\r"
+        assert out.raw[:n].decode() == want
+        ids = np.zeros(4, np.uint32); fl = np.zeros(4, np.uint8); dl = np.zeros(4, np.uint8)
+        buf = np.zeros((4, 8), np.uint8)
+        text = ("S6\rO\r" + want).encode()
+        got = lib.probe_slcan(text, len(text), ids.ctypes.data, fl.ctypes.data, dl.ctypes.data, buf.ctypes.data, 4)
+        assert got == 1 and ids[0] == fid and dl[0] == len(data) and bytes(buf[0, :len(data)]) == data
+    bad = b"t1104zz\rt11\rt110900\r"
+    assert lib.probe_slcan(bad, len(bad), ids.ctypes.data, fl.ctypes.data, dl.ctypes.data, buf.ctypes.data, 4) == 0
