@@ -72,9 +72,9 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
         raise ConfigError(f"the TCU firmware ships {', '.join(fw.FIRMWARE_LAWS)}, not {method!r}")
     n = cfg.learning.iterations
     started = time.perf_counter()
-    cal = fw.write_calibration(cfg, method, expect_bench_truth=not args.no_bench_truth)
-    image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
     setup = build_method(cfg, method, kernel="q")
+    cal = fw.write_calibration(cfg, method, expect_bench_truth=not args.no_bench_truth, setup=setup)
+    image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
     d = out / method
     d.mkdir(parents=True, exist_ok=True)
     ck_path = d / checkpoint.NAME

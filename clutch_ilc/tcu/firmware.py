@@ -113,8 +113,10 @@ def _arr(ctype: str, name: str, values) -> str:
     return f"static const {ctype} {name}[{len(vals)}] = {{{body}}};\n"
 
 
-def calibration(cfg, method: str, *, expect_bench_truth: bool = True) -> tuple[str, int]:
-    """(C source of TCU_CAL, cal_id) for `method` under `cfg` (fixed point)."""
+def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
+                answer_timeout_s: float | None = None, setup=None) -> tuple[str, int]:
+    """(C source of TCU_CAL, cal_id) for `method` under `cfg` (fixed point);
+    answer_timeout_s: SPEC §8.3's 2 s unless given (tests of the PIL abort)."""
     from can_bridge import Codec
     from ilc_core.fixed import fixedpoint as fp
     from ilc_core.fixed.tables import block_exponent, quantize
@@ -125,7 +127,7 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True) -> tuple[s
 
     if method not in FIRMWARE_LAWS:
         raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)} (fixed point), not {method!r}")
-    setup = build_method(cfg, method, kernel="q")
+    setup = setup if setup is not None else build_method(cfg, method, kernel="q")
     law, obs = setup.law, setup.observer
     inner = law.law
     n = int(inner.n)
@@ -173,7 +175,7 @@ const tcu_cal_t TCU_CAL = {{
     .cal_id = CAL_ID, .n_ticks = {n}, .iterations = {int(cfg.learning.iterations)},
     .law = {FIRMWARE_LAWS[method]}, .expect_bench_truth = {int(bool(expect_bench_truth))},
     .retry_us = {int(round(RETRY_S * 1e6))}, .max_retries = {MAX_RETRIES},
-    .answer_timeout_us = {int(round(ANSWER_TIMEOUT_S * 1e6))}, .max_discards = {MAX_CONSECUTIVE_DISCARDS},
+    .answer_timeout_us = {int(round((ANSWER_TIMEOUT_S if answer_timeout_s is None else answer_timeout_s) * 1e6))}, .max_discards = {MAX_CONSECUTIVE_DISCARDS},
     .model = {{H, DH, PF, TSD_S, TSD_E, TG_S, TG_E, {t.h.shape[0]}, {t.shift}, {t.P_s}, {t.P_t}, {t.a22}, {t.bP},
               {t.c0}, {t.g}}},
     .gain = {{K_MANT, K_EXPO, {q.mant.shape[0]}, {idx_scale}, {idx_q}}},
@@ -287,7 +289,7 @@ class FirmwareProcess:
         # UART never re-reads a socket whose bytes came before the guest enabled its receiver,
         # so the client connects only after the firmware's boot line), semihosting on stdout,
         # no network (-net none: the board's own NIC has no backend); nvm files in nvm_dir (cwd)
-        extra = ["-icount", "shift=0,align=off,sleep=off"] if self.icount else []
+        extra = ["-icount", os.environ.get("TCU_PIL_ICOUNT", "shift=0,align=off,sleep=off")] if self.icount else []
         return ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-net", "none",
                 "-chardev", f"socket,id=can0,host=127.0.0.1,port={port},server=on,wait=off,nodelay=on",
                 "-serial", "chardev:can0",

@@ -107,7 +107,8 @@ class LinkWatch(can.Listener):
 
 def learn_with_firmware(fw, ecu_factory, method: str, torque_ref, piston_ref, u0, iterations: int, *,
                         resume: tuple[LearningResult, int] | None = None, on_trial=None, checkpoint=None,
-                        stall_s: float = 30.0, kill_at_trial: int | None = None) -> tuple[LearningResult, dict]:
+                        stall_s: float = 30.0, kill_at_trial: int | None = None,
+                        link=None) -> tuple[LearningResult, dict]:
     """Serve the ECU on the firmware's link until `iterations` trials are done.
 
     fw : a started firmware.FirmwareProcess.  ecu_factory(bus, plant_wrapper)
@@ -115,10 +116,12 @@ def learn_with_firmware(fw, ecu_factory, method: str, torque_ref, piston_ref, u0
         plant wrapped by `plant_wrapper`.
     resume : (result so far, trials done) of an interrupted run.
     kill_at_trial : tests only: SIGKILL the firmware once this trial is done.
+    link : tests only: wraps the firmware's bus between the ECU and the wire
+        (fault injection); the results are taken on the ECU's side of it.
     Returns (result, info): info has the ECU's counts and the link's speed.
     """
     watch = LinkWatch()
-    bus = RecordingBus(fw.bus, watch)
+    bus = RecordingBus(fw.bus if link is None else link(fw.bus), watch)
     try:
         return _serve(fw, bus, watch, ecu_factory, method, torque_ref, u0, iterations, resume, on_trial,
                       checkpoint, stall_s, kill_at_trial)

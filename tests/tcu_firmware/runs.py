@@ -1,0 +1,147 @@
+"""Runs the firmware tests compare: the host's `--kernel q` TCU over the
+virtual bus, and the firmware (SIL or PIL) on its SLCAN link, both against
+the unchanged ECU node with its plant recorded (the applied current of every
+tick is what the plant was driven with)."""
+from __future__ import annotations
+
+import time
+
+import can
+import numpy as np
+
+from can_bridge import Codec
+from can_bridge.clock import MonotonicClock
+from can_bridge.recorder import RecordingBus
+from clutch_ilc.config.factory import make_plant
+from clutch_ilc.config.loader import load_config
+from clutch_ilc.learning.loop import run_learning_on
+from clutch_ilc.learning.methods import build_method
+from clutch_ilc.tcu import firmware as fw
+from clutch_ilc.tcu.firmware_session import LinkWatch, RecordingPlant, learn_with_firmware
+from clutch_ilc.tcu.node import TcuNode
+from clutch_ilc.tcu.session import BusTrials, LocalEcu
+from firmware_sim.ecu_node import EcuNode
+
+
+def config(n: int):
+    return load_config(None).with_values("learning", iterations=n)
+
+
+_SETUPS: dict = {}
+
+
+def setup_of(cfg, method):
+    """build_method(kernel q), once per configuration and method (the observer design is the slow part)."""
+    key = (id(cfg), method)
+    if key not in _SETUPS:
+        _SETUPS[key] = (cfg, build_method(cfg, method, kernel="q"))
+    return _SETUPS[key][1]
+
+
+def host_q(cfg, method="proposed"):
+    """(applied currents (N, ticks), max errors, rmse) of the Python TCU with kernel q."""
+    setup = build_method(cfg, method, kernel="q")   # its own: the loop resets the observer it steps
+    clock = MonotonicClock()
+    a = can.Bus(interface="virtual", channel="fw-host-q")
+    b = can.Bus(interface="virtual", channel="fw-host-q")
+    watch = LinkWatch()
+    try:
+        ecu = LocalEcu(EcuNode(RecordingBus(b, watch), RecordingPlant(make_plant(cfg), watch), clock)).start()
+        tcu = TcuNode(a, clock, setup.observer, Ts=cfg.trial.Ts, pump=ecu.pump)
+        tcu.wait_for_ecu(5)
+        res = run_learning_on(BusTrials(tcu), setup.law, setup.reference.torque, setup.reference.piston_position,
+                              setup.u0, cfg.learning.iterations)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    done = {x.trial: np.asarray(x.current, float) for x in watch.completed}
+    return np.array([done[i] for i in sorted(done)]), res.max_error_nm, res.rmse_nm
+
+
+def firmware(kind, cfg, nvm_dir, method="proposed", *, link=None, kill_at_trial=None, resume=None,
+             answer_timeout_s=None):
+    """(result, info, firmware report) of one firmware process."""
+    setup = setup_of(cfg, method)
+    cal = fw.write_calibration(cfg, method, answer_timeout_s=answer_timeout_s, setup=setup)
+    image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
+    proc = fw.FirmwareProcess(kind, image, nvm_dir, nvm_dir / "tcu.log", icount=kind == "pil")
+    clock = MonotonicClock()
+    proc.start()
+    try:
+        res, info = learn_with_firmware(
+            proc, lambda bus, wrap: EcuNode(bus, wrap(make_plant(cfg)), clock), method, setup.reference.torque,
+            setup.reference.piston_position, setup.u0, cfg.learning.iterations, link=link,
+            kill_at_trial=kill_at_trial, resume=resume, stall_s=60)
+    finally:
+        proc.stop()
+    return res, info, proc.report()
+
+
+def applied(res) -> np.ndarray:
+    return np.array([res.applied[i] for i in sorted(res.applied)])
+
+
+class FaultLink(can.BusABC):
+    """Between the ECU and the firmware: mutates what the ECU sends, by trial
+    attempt and tick (counted from the ECU's own frames).
+
+    corrupt : {(trial, tick)}: flip one payload bit of that ECU_ClutchMeas (CRC fails).
+    repeat : {(trial, tick)}: send the previous ECU_ClutchMeas again just before it
+        (an out-of-sequence frame: its counter repeats).
+    stop : (trial, tick): from that tick of the first attempt of that trial on,
+        nothing the ECU sends reaches the firmware (the measurements stop).
+    """
+
+    def __init__(self, bus, corrupt=(), repeat=(), stop=None):
+        self._bus = bus
+        self.corrupt, self.repeat, self.stop = set(corrupt), set(repeat), stop
+        self.codec = Codec()
+        self.trial, self.tick, self.attempts = 0, -1, {}
+        self.prev_meas = None
+        self.t_last_meas = self.t_abort = self.t_stop = None
+        self.stopped = False
+        self.done_faults = []
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        d = self.codec.decode(msg)
+        if d.name == "ECU_ClutchMeas":
+            self.tick += 1
+            key = (self.trial, self.tick)
+            if self.stop == key and self.attempts.get(self.trial) == 1:
+                self.stopped = True
+                self.t_stop = self.t_last_meas      # the last measurement the firmware got
+                self.done_faults.append(("stop", key))
+            if not self.stopped:
+                self.t_last_meas = time.monotonic()
+            if key in self.repeat and self.prev_meas is not None and not self.stopped:
+                self.repeat.discard(key)
+                self.done_faults.append(("repeat", key))
+                self._bus.send(self.prev_meas)
+            self.prev_meas = msg
+            if key in self.corrupt and not self.stopped:
+                self.corrupt.discard(key)
+                self.done_faults.append(("corrupt", key))
+                data = bytearray(msg.data)
+                data[2] ^= 0x10
+                msg = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        if self.stopped:
+            return
+        self._bus.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        msg = self._bus.recv(timeout)
+        if msg is not None:
+            d = self.codec.decode(msg)
+            if d.name == "TCU_TrialCtrl" and d.signals.get("TrialCtrl_Request") == "abort" and self.stopped \
+                    and self.t_abort is None:
+                self.t_abort = time.monotonic()
+            if d.name == "TCU_TrialCtrl" and d.signals.get("TrialCtrl_Request") == "start":
+                # the ECU handles this start next: its measurements from here are the new attempt's
+                self.trial, self.tick = d.signals["TrialCtrl_Trial"], -1
+                self.attempts[self.trial] = self.attempts.get(self.trial, 0) + 1
+                self.stopped = False
+        return msg, False
+
+    def shutdown(self):
+        super().shutdown()

@@ -1,0 +1,107 @@
+"""SIL: the firmware built for the host learns against the unchanged ECU node
+over its SLCAN link, bit for bit like the Python TCU running the same
+arithmetic (`--kernel q`) over the virtual bus; its supervision refuses
+corrupted and out-of-sequence measurements before the observer; it aborts a
+trial whose measurements stop (SPEC §8.3: 2 s without an expected answer);
+a killed firmware resumes from its NVM slots."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from clutch_ilc.cli import main
+from clutch_ilc.learning.loop import LearningResult
+from clutch_ilc.tcu.firmware_session import FirmwareStopped
+from tests.tcu_firmware import runs
+
+N = 3
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return runs.config(N)
+
+
+@pytest.fixture(scope="module")
+def host(cfg):
+    return runs.host_q(cfg)
+
+
+@pytest.mark.slow
+def test_sil_equals_host_q_bit_for_bit(host_cc, cfg, host, tmp_path):
+    res, info, report = runs.firmware("sil", cfg, tmp_path)
+    cur, mx, rmse = host
+    assert cur.shape == (N, 400)
+    assert np.array_equal(runs.applied(res), cur)          # every applied current, every tick
+    assert res.max_error_nm == mx and res.rmse_nm == rmse   # the metrics, exactly
+    assert len(set(map(tuple, cur))) == N                    # it learned: every trial's input differs
+    assert info["ecu"]["bad_frames"] == 0 and info["ecu"]["rejected_cmds"] == 0
+    assert report["state"] == "finished" and report["trials_done"] == N and report["ticks"] == N * 400
+
+
+@pytest.mark.slow
+def test_sil_refuses_corrupted_and_out_of_sequence_measurements(host_cc, cfg, host, tmp_path):
+    links = []
+
+    def link(bus):
+        links.append(runs.FaultLink(bus, corrupt={(2, 100), (3, 7)}, repeat={(2, 200), (3, 300)}))
+        return links[0]
+
+    res, info, report = runs.firmware("sil", cfg, tmp_path, link=link)
+    assert len(links[0].done_faults) == 4
+    assert report["refused_bad_crc"] == 2 and report["refused_counter_repeated"] == 2
+    # nothing of the refused frames reached the observer or the law: the same run, bit for bit
+    assert np.array_equal(runs.applied(res), host[0]) and res.max_error_nm == host[1]
+    assert report["discarded"] == 0 and info["ecu"]["bad_frames"] == 0
+
+
+@pytest.mark.slow
+def test_sil_aborts_when_measurements_stop_and_repeats_the_trial(host_cc, cfg, host, tmp_path):
+    links = []
+
+    def link(bus):
+        links.append(runs.FaultLink(bus, stop=(2, 150)))
+        return links[0]
+
+    res, info, report = runs.firmware("sil", cfg, tmp_path, link=link)
+    fl = links[0]
+    assert fl.done_faults == [("stop", (2, 150))] and fl.t_abort is not None
+    waited = fl.t_abort - fl.t_stop
+    assert 2.0 <= waited <= 2.5, waited             # SPEC 8.3: 2 s without an expected answer
+    assert report["discard_timeout"] == 1 and report["discarded"] == 1
+    assert res.discarded == [{"trial": 2, "reason": "abandoned_by_tcu"}]
+    assert np.array_equal(runs.applied(res), host[0]) and res.max_error_nm == host[1]
+
+
+@pytest.mark.slow
+def test_killed_sil_firmware_resumes_from_its_nvm(host_cc, cfg, host, tmp_path):
+    with pytest.raises(FirmwareStopped):
+        runs.firmware("sil", cfg, tmp_path, kill_at_trial=2)
+    assert sorted(p.name for p in tmp_path.glob("tcu_nvm_*.bin")) != []
+    # what the Python side had seen up to the kill, as its checkpoint keeps it
+    part = LearningResult(method="proposed", t=np.arange(400) * 1e-3, u_initial=host[0][0],
+                          rmse_nm=list(host[2][:2]), max_error_nm=list(host[1][:2]))
+    res, info, report = runs.firmware("sil", cfg, tmp_path, resume=(part, 2))
+    assert report["resumed_at"] in (2, 3)
+    assert res.max_error_nm == host[1] and res.rmse_nm == host[2]
+    got = runs.applied(res)
+    assert np.array_equal(got, host[0][2:])             # trial 3 as in the uninterrupted run
+
+
+@pytest.mark.slow
+def test_learn_tcu_sil_writes_the_run_folder(host_cc, tmp_path):
+    out = tmp_path / "run"
+    assert main(["learn", "--tcu", "sil", "--iterations", "2", "--no-plots", "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["tcu"]["kind"] == "sil" and s["tcu"]["ecu"]["bad_frames"] == 0
+    assert len(s["methods"]["proposed"]["max_error_nm"]) == 2
+    assert (out / "proposed" / "tcu_nvm_1.bin").exists() or (out / "proposed" / "tcu_nvm_0.bin").exists()
+
+
+def test_learn_tcu_refuses_float_kernel_and_other_laws(capsys):
+    assert main(["learn", "--tcu", "sil", "--kernel", "f64", "--iterations", "1"]) == 1
+    assert "--kernel q" in capsys.readouterr().err
+    assert main(["learn", "--tcu", "pil", "--method", "plead", "--iterations", "1", "--out", "/tmp/never-x"]) == 1
+    assert "ships proposed, conventional" in capsys.readouterr().err
