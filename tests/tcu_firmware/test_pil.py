@@ -1,0 +1,68 @@
+"""PIL: the firmware built for the Cortex-M4F runs in qemu-system-arm -M
+mps2-an386, its CAN frames as SLCAN on UART0 through a chardev socket on
+127.0.0.1, and learns against the unchanged ECU node: bit for bit like the
+host's `--kernel q` run; corrupted and out-of-sequence measurements refused;
+stopped measurements aborted (here after 0.3 s of guest time: under
+-icount a guest second is a thousand million instructions); a killed QEMU
+resumes from the NVM files it wrote by semihosting.  Short on purpose: QEMU's
+UART hands the guest one byte per I/O round, about 50 ticks/s here."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clutch_ilc.learning.loop import LearningResult
+from clutch_ilc.tcu.firmware_session import FirmwareStopped
+from tests.tcu_firmware import runs
+
+
+@pytest.fixture(scope="module")
+def cfg2():
+    return runs.config(2)
+
+
+@pytest.fixture(scope="module")
+def host2(cfg2):
+    return runs.host_q(cfg2)
+
+
+@pytest.mark.slow
+def test_pil_equals_host_q_and_counts_instructions(arm_toolchain, cfg2, host2, tmp_path):
+    res, info, report = runs.firmware("pil", cfg2, tmp_path)
+    assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1] and res.rmse_nm == host2[2]
+    assert info["ecu"]["bad_frames"] == 0
+    assert report["state"] == "finished" and report["ticks"] == 800
+    # per-tick work (observer step, command encode + CRC + SLCAN out) under -icount shift=0: 40 instructions
+    # per timer tick; an observer step alone is several thousand instructions
+    per_tick = report["tick_work_timer"] * 40 / report["ticks"]
+    assert 1000 < per_tick < 50_000, per_tick
+    assert report["busy_timer"] >= report["tick_work_timer"]
+
+
+@pytest.mark.slow
+def test_pil_faults_refused_aborted_and_repeated(arm_toolchain, cfg2, host2, tmp_path):
+    links = []
+
+    def link(bus):
+        links.append(runs.FaultLink(bus, corrupt={(1, 100)}, repeat={(1, 200)}, stop=(2, 50)))
+        return links[0]
+
+    res, info, report = runs.firmware("pil", cfg2, tmp_path, link=link, answer_timeout_s=0.3)
+    assert [f for f, _ in links[0].done_faults] == ["corrupt", "repeat", "stop"]
+    assert report["refused_bad_crc"] == 1 and report["refused_counter_repeated"] == 1
+    assert report["discard_timeout"] == 1 and res.discarded == [{"trial": 2, "reason": "abandoned_by_tcu"}]
+    assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1]
+
+
+@pytest.mark.slow
+def test_killed_qemu_resumes_from_its_nvm_files(arm_toolchain, tmp_path):
+    cfg = runs.config(3)
+    host = runs.host_q(cfg)
+    with pytest.raises(FirmwareStopped):
+        runs.firmware("pil", cfg, tmp_path, kill_at_trial=2)
+    assert list(tmp_path.glob("tcu_nvm_*.bin"))
+    part = LearningResult(method="proposed", t=np.arange(400) * 1e-3, u_initial=host[0][0],
+                          rmse_nm=list(host[2][:2]), max_error_nm=list(host[1][:2]))
+    res, info, report = runs.firmware("pil", cfg, tmp_path, resume=(part, 2))
+    assert report["resumed_at"] in (2, 3)
+    assert res.max_error_nm == host[1] and np.array_equal(runs.applied(res), host[0][2:])
