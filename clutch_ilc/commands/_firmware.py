@@ -33,7 +33,12 @@ INSTRUCTIONS_PER_TIMER_TICK = 40
 
 
 def check_args(args) -> None:
+    """Refuse what a firmware run cannot do, before anything is written."""
+    from clutch_ilc.tcu.firmware import FIRMWARE_LAWS
+
     kind = args.tcu
+    if args.method is not None and args.method not in FIRMWARE_LAWS:
+        raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {args.method!r}")
     if args.kernel not in (None, "q", "target"):
         raise ConfigError(f"--tcu {kind} runs the firmware's fixed-point arithmetic: use --kernel q or leave "
                           f"--kernel out (the host run of the same arithmetic is --tcu python --kernel q)")

@@ -50,9 +50,9 @@ MPS2 = FIRMWARE / "platform" / "mps2_an386"
 DBC = ROOT / "dbc" / "clutch.dbc"
 CACHE = bt.CACHE / "tcu_firmware"
 
-#: method name -> index of the C LAWS table (tcu_app.c); norm-optimal joins
-#: when its float32 C kernel exists (one entry on each side)
-FIRMWARE_LAWS = {"proposed": 0, "conventional": 1}
+#: method name -> index of the C LAWS table (tcu_app.c); norm-optimal in float32
+#: (ilc_core/csrc/f32_norm_optimal.c) would be one entry on each side plus its tables
+FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2}
 
 APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c", GENERATED / "clutch.c"] + \
     [bt.CSRC / s for s in bt.FIXED_SOURCES]
@@ -130,7 +130,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     setup = setup if setup is not None else build_method(cfg, method, kernel="q")
     law, obs = setup.law, setup.observer
     inner = law.law
-    n = int(inner.n)
+    plead = method == "plead"
+    n = int(inner.y_ref0.shape[0]) if plead else int(inner.n)
     if n > N_MAX:
         raise ConfigError(f"[trial] {n} ticks: the firmware's buffers hold {N_MAX}")
     q = obs._impl                                          # fixedpoint.QObserver
@@ -140,9 +141,20 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     hstep = int(quantize(obs.Ts / obs.substeps, "t"))
     x0 = np.asarray(obs.x_hat0, float)
     # the kernels read y_d and z_d, z_d' only (q_kernels.h): the rows they never read stay out of flash
-    yr = quantize(inner.y_ref[0], fp.Y_REF_Q[0])
-    zr = np.vstack([quantize(inner.z_ref[j], fp.Z_REF_Q[j]) for j in range(2)])
-    if method == "proposed":
+    Lm = L_sh = lead = 0
+    if plead:
+        yr = quantize(inner.y_ref0, fp.Y_LEARN_Q)
+        zr = np.zeros((2, n), np.int32)
+    else:
+        yr = quantize(inner.y_ref[0], fp.Y_REF_Q[0])
+        zr = np.vstack([quantize(inner.z_ref[j], fp.Z_REF_Q[j]) for j in range(2)])
+    if plead:
+        ps = inner.settings
+        Gm, Gsh = np.zeros((6, n), np.int32), np.zeros(6, int)
+        s0m = s0sh = s1m = s1sh = cap = q_s2 = 0
+        Lm, Lq = fp.coefficient(float(ps.L))
+        L_sh, lead = Lq + fp.Y_LEARN_Q - 16, int(ps.lead_ticks)
+    elif method == "proposed":
         Gm, Gsh = fp.quantize_gain_rows(inner._G)
         s0m = s0sh = s1m = s1sh = cap = q_s2 = 0
     else:
@@ -153,7 +165,7 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
         s0sh, s1sh = s0q + fp.ERROR_Q[0] - 16, s1q + fp.ERROR_Q[1] - 16
         q_s2 = min(block_exponent(s.s2_cap), 54)
         cap = int(quantize(s.s2_cap, q_s2))
-    coef = fp.qfilter_coefficients(inner.cutoff_hz, inner.Ts)
+    coef = fp.qfilter_coefficients(inner.settings.cutoff_hz if plead else inner.cutoff_hz, inner.Ts)
     deriv = fp.deriv_constants(inner.Ts)
     upd = law.update_cutoff_hz > 0
     coef_u = fp.qfilter_coefficients(law.update_cutoff_hz, law.Ts) if upd else np.zeros(5, np.int32)
@@ -162,6 +174,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     to_raw = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"].to_raw
     u0_raw = [to_raw(float(v)) for v in u0]
 
+    if method != "proposed":   # only q_proposed reads the gains and z_ref: no flash for them
+        Gm, zr = np.zeros(1, np.int32), np.zeros(1, np.int32)
     arrays = "".join([
         _arr("int32_t", "H", t.h), _arr("int32_t", "DH", t.dh), _arr("int32_t", "PF", t.P_f),
         _arr("int32_t", "TSD_S", t.T_sd[0]), _arr("int32_t", "TSD_E", t.T_sd[1]),
@@ -186,6 +200,7 @@ const tcu_cal_t TCU_CAL = {{
     .deriv = {{{deriv[0][0]}, {deriv[1][0]}, {deriv[2][0]}, {deriv[0][1]}, {deriv[1][1]}, {deriv[2][1]}}},
     .u_min = {int(quantize(fp.U_MIN, "u"))}, .u_max = {int(quantize(fp.U_MAX, "u"))},
     .s0 = {s0m}, .s1 = {s1m}, .s2_cap = {cap}, .s0_sh = {s0sh}, .s1_sh = {s1sh}, .q_s2 = {q_s2},
+    .L = {Lm}, .L_sh = {L_sh}, .lead = {lead},
     .update_filter = {int(upd)}, .coef_update = {{{ints(coef_u)}}},
 }};
 """

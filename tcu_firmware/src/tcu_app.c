@@ -33,8 +33,14 @@ static void law_conventional(const tcu_cal_t *c, int32_t *out)
                    c->s2_cap, c->q_s2, c->coef, &c->deriv, c->u_min, c->u_max, work, sig, out);
 }
 
-/* norm-optimal in float32 is one more line here once its C kernel exists */
-static const law_update_fn LAWS[] = {law_proposed, law_conventional};
+static void law_plead(const tcu_cal_t *c, int32_t *out)
+{
+    q_plead(c->n_ticks, u_q, y_q20, c->y_ref, c->L, c->L_sh, c->lead, c->coef, c->u_min, c->u_max, work, sig, out);
+}
+
+/* one entry per law, in the order of enum tcu_law_id and clutch_ilc.tcu.firmware.FIRMWARE_LAWS;
+ * norm-optimal in float32 (f32_norm_optimal_update) is one more entry plus its calibration fields */
+static const law_update_fn LAWS[] = {law_proposed, law_conventional, law_plead};
 
 static uint32_t crc32(const void *p, size_t n)
 {

@@ -17,7 +17,7 @@
 #endif
 
 /** Learning laws the firmware ships (index into tcu_app.c's LAWS table). */
-enum tcu_law_id { TCU_LAW_PROPOSED = 0, TCU_LAW_CONVENTIONAL = 1 };
+enum tcu_law_id { TCU_LAW_PROPOSED = 0, TCU_LAW_CONVENTIONAL = 1, TCU_LAW_PLEAD = 2 };
 
 typedef struct tcu_cal {
     uint32_t cal_id;            /* digest of this image: a stored input of another one is not resumed */
@@ -38,15 +38,18 @@ typedef struct tcu_cal {
     /* learning update */
     const int32_t *u0;          /* (N,) Q16 mA initial input */
     const uint16_t *u0_raw;     /* (N,) its ClutchCmd_Current raw values (0.1 mA), as the host encodes them */
-    const int32_t *y_ref;       /* (1, N) Q20 y_d: the only row the kernels read (q_kernels.h) */
+    const int32_t *y_ref;       /* (1, N) Q20 y_d: the only row the kernels read (q_kernels.h); plead's y_ref0 */
     const int32_t *z_ref;       /* (2, N) Q39 z_d, Q30 z_d': the rows q_proposed reads */
     const int32_t *G;           /* (6, N) proposed gains, mantissas */
     int G_sh[6];
-    int32_t coef[5];            /* error Q-filter, Q30 */
+    int32_t coef[5];            /* error Q-filter, Q30 (plead: its Q-filter) */
     QDeriv deriv;
     int32_t u_min, u_max;       /* Q16 mA */
     int32_t s0, s1, s2_cap;     /* conventional */
     int s0_sh, s1_sh, q_s2;
+    int32_t L;                  /* plead: gain mantissa, shift to Q16 mA, lead [ticks] */
+    int L_sh;
+    int32_t lead;
     uint8_t update_filter;      /* 1: zero-phase Q-filter on the update (coef_update) */
     int32_t coef_update[5];
 } tcu_cal_t;

@@ -100,8 +100,20 @@ def test_learn_tcu_sil_writes_the_run_folder(host_cc, tmp_path):
     assert (out / "proposed" / "tcu_nvm_1.bin").exists() or (out / "proposed" / "tcu_nvm_0.bin").exists()
 
 
-def test_learn_tcu_refuses_float_kernel_and_other_laws(capsys):
-    assert main(["learn", "--tcu", "sil", "--kernel", "f64", "--iterations", "1"]) == 1
+def test_learn_tcu_refuses_float_kernel_and_other_laws(capsys, tmp_path):
+    assert main(["learn", "--tcu", "sil", "--kernel", "f64", "--iterations", "1", "--out", str(tmp_path / "y")]) == 1
     assert "--kernel q" in capsys.readouterr().err
-    assert main(["learn", "--tcu", "pil", "--method", "plead", "--iterations", "1", "--out", "/tmp/never-x"]) == 1
-    assert "ships proposed, conventional" in capsys.readouterr().err
+    assert main(["learn", "--tcu", "pil", "--method", "norm-optimal", "--iterations", "1", "--out", str(tmp_path / "x")]) == 1
+    assert "ships proposed, conventional, plead" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["conventional", "plead"])
+def test_sil_other_laws_equal_host_q(host_cc, method, tmp_path):
+    """Every law the firmware ships (its LAWS table), 2 trials each."""
+    cfg = runs.config(2)
+    cur, mx, rmse = runs.host_q(cfg, method)
+    res, info, report = runs.firmware("sil", cfg, tmp_path, method)
+    assert np.array_equal(runs.applied(res), cur) and res.max_error_nm == mx and res.rmse_nm == rmse
+    assert not np.array_equal(cur[0], cur[1]) and info["ecu"]["bad_frames"] == 0
