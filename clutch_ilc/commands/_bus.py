@@ -163,3 +163,18 @@ def ecu_command(cfg: dict, realtime: bool) -> str:
     if realtime:
         parts.append("--realtime")
     return " ".join(parts)
+
+
+def open_slcan(port: int):
+    """python-can's slcan interface on the TCU firmware's link (SIL process or QEMU's
+    UART chardev) at 127.0.0.1:port: to the host it is a USB-CAN adapter."""
+    import socket
+
+    import can
+
+    bus = can.Bus(interface="slcan", channel=f"socket://127.0.0.1:{int(port)}", sleep_after_open=0, timeout=0.001)
+    # pyserial's socket:// leaves Nagle on: a frame would wait for the peer's delayed ACK (40 ms)
+    sock = getattr(bus.serialPortOrig, "_socket", None)
+    if sock is not None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus

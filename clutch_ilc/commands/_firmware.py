@@ -27,6 +27,7 @@ from clutch_ilc.config.factory import make_plant
 from clutch_ilc.learning import checkpoint
 from clutch_ilc.learning.methods import build_method
 from clutch_ilc.learning.report import plot_all, write_method_files, write_summary
+from clutch_ilc.commands import _bus
 
 #: QEMU -icount shift=0: 1 instruction = 1 ns; the board's timer counts at 25 MHz
 INSTRUCTIONS_PER_TIMER_TICK = 40
@@ -119,7 +120,7 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
     def ecu_factory(bus, wrap):
         return EcuNode(bus, wrap(make_plant(cfg)), clock, send_bench_truth=not args.no_bench_truth)
 
-    proc.start()
+    proc.start(_bus.open_slcan)
     try:
         res, info = learn_with_firmware(proc, ecu_factory, method, setup.reference.torque,
                                         setup.reference.piston_position, setup.u0, n, resume=resume,

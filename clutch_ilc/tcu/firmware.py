@@ -16,8 +16,8 @@ and the processes that run it.
   (cached under build/target/ by a hash of sources and flags).
 * `FirmwareProcess`: starts one of them (the host build as a process; the
   ELF in qemu-system-arm -M mps2-an386 with its UART0 on a chardev socket on
-  127.0.0.1), opens python-can's `slcan` interface on it and stops it by
-  its pid.
+  127.0.0.1), has the caller open python-can's `slcan` interface on it
+  (`clutch_ilc.commands._bus.open_slcan`) and stops it by its pid.
 
 Which laws the firmware ships: `FIRMWARE_LAWS` (the C side's LAWS table in
 tcu_firmware/src/tcu_app.c has the same order).
@@ -311,9 +311,9 @@ class FirmwareProcess:
                 "-semihosting-config", "enable=on,target=native,chardev=sh0", "-chardev", "stdio,id=sh0,signal=off",
                 *extra, "-kernel", str(self.image)]
 
-    def start(self, timeout_s: float = 10.0):
-        import can
-
+    def start(self, open_link, timeout_s: float = 10.0):
+        """Start the process and open its link with `open_link(port)` (the CLI's
+        opener, clutch_ilc.commands._bus.open_slcan); returns the bus."""
         self.nvm_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
         if self.kind == "sil":
@@ -338,12 +338,7 @@ class FirmwareProcess:
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                self.bus = can.Bus(interface="slcan", channel=f"socket://127.0.0.1:{self.port}",
-                                   sleep_after_open=0, timeout=0.001)
-                # pyserial's socket:// leaves Nagle on: a command would wait for the peer's delayed ACK
-                sock = getattr(self.bus.serialPortOrig, "_socket", None)
-                if sock is not None:
-                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self.bus = open_link(self.port)
                 return self.bus
             except Exception as exc:  # QEMU not listening yet
                 if self.proc.poll() is not None or time.monotonic() > deadline:

@@ -115,7 +115,7 @@ def learn_with_firmware(fw, ecu_factory, method: str, torque_ref, piston_ref, u0
         -> EcuNode: builds the unchanged ECU node on the given bus with the
         plant wrapped by `plant_wrapper`.
     resume : (result so far, trials done) of an interrupted run.
-    kill_at_trial : tests only: SIGKILL the firmware once this trial is done.
+    kill_at_trial : tests only: SIGKILL the firmware in the middle of this trial (at tick 100).
     link : tests only: wraps the firmware's bus between the ECU and the wire
         (fault injection); the results are taken on the ECU's side of it.
     Returns (result, info): info has the ECU's counts and the link's speed.
@@ -185,8 +185,9 @@ def _serve(fw, bus, watch, ecu_factory, method, torque_ref, u0, iterations, resu
                 on_trial(done, rmse, mx)
             if checkpoint is not None:
                 checkpoint(result, done, cur)
-            if kill_at_trial is not None and done == kill_at_trial:
-                fw.kill()
+        a = watch.attempt
+        if kill_at_trial is not None and a is not None and a.trial == kill_at_trial and len(a.current) >= 100:
+            fw.kill()   # mid-trial: its first 100 ticks played
         if not fw.alive():
             raise FirmwareStopped(f"the {fw.kind.upper()} firmware ended after trial {done} "
                                   f"(exit status {fw.proc.returncode if fw.proc else '?'})")

@@ -12,6 +12,7 @@ import numpy as np
 from can_bridge import Codec
 from can_bridge.clock import MonotonicClock
 from can_bridge.recorder import RecordingBus
+from clutch_ilc.commands._bus import open_slcan
 from clutch_ilc.config.factory import make_plant
 from clutch_ilc.config.loader import load_config
 from clutch_ilc.learning.loop import run_learning_on
@@ -66,7 +67,7 @@ def firmware(kind, cfg, nvm_dir, method="proposed", *, link=None, kill_at_trial=
     image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
     proc = fw.FirmwareProcess(kind, image, nvm_dir, nvm_dir / "tcu.log", icount=kind == "pil")
     clock = MonotonicClock()
-    proc.start()
+    proc.start(open_slcan)
     try:
         res, info = learn_with_firmware(
             proc, lambda bus, wrap: EcuNode(bus, wrap(make_plant(cfg)), clock), method, setup.reference.torque,

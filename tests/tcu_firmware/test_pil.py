@@ -27,20 +27,9 @@ def host2(cfg2):
 
 
 @pytest.mark.slow
-def test_pil_equals_host_q_and_counts_instructions(arm_toolchain, cfg2, host2, tmp_path):
-    res, info, report = runs.firmware("pil", cfg2, tmp_path)
-    assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1] and res.rmse_nm == host2[2]
-    assert info["ecu"]["bad_frames"] == 0
-    assert report["state"] == "finished" and report["ticks"] == 800
-    # per-tick work (observer step, command encode + CRC + SLCAN out) under -icount shift=0: 40 instructions
-    # per timer tick; an observer step alone is several thousand instructions
-    per_tick = report["tick_work_timer"] * 40 / report["ticks"]
-    assert 1000 < per_tick < 50_000, per_tick
-    assert report["busy_timer"] >= report["tick_work_timer"]
-
-
-@pytest.mark.slow
-def test_pil_faults_refused_aborted_and_repeated(arm_toolchain, cfg2, host2, tmp_path):
+def test_pil_equals_host_q_through_faults_and_counts_instructions(arm_toolchain, cfg2, host2, tmp_path):
+    """One short run for everything (PIL is slow): 2 trials, a corrupted and a repeated
+    measurement in trial 1, the measurements of trial 2's first attempt stopped at tick 50."""
     links = []
 
     def link(bus):
@@ -51,18 +40,23 @@ def test_pil_faults_refused_aborted_and_repeated(arm_toolchain, cfg2, host2, tmp
     assert [f for f, _ in links[0].done_faults] == ["corrupt", "repeat", "stop"]
     assert report["refused_bad_crc"] == 1 and report["refused_counter_repeated"] == 1
     assert report["discard_timeout"] == 1 and res.discarded == [{"trial": 2, "reason": "abandoned_by_tcu"}]
-    assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1]
+    # bit for bit the host's --kernel q run: nothing refused reached the observer, the repeat is the same trial
+    assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1] and res.rmse_nm == host2[2]
+    assert info["ecu"]["bad_frames"] == 0 and report["state"] == "finished" and report["trials_done"] == 2
+    # per-tick work (observer step, command pack + CRC + SLCAN out) under -icount shift=0: 40 instructions
+    # per timer tick; the observer step alone is about 7,800 (clutch-ilc bench --target)
+    per_tick = report["tick_work_timer"] * 40 / report["ticks"]
+    assert 5_000 < per_tick < 20_000, per_tick
+    assert report["busy_timer"] > report["tick_work_timer"]
 
 
 @pytest.mark.slow
-def test_killed_qemu_resumes_from_its_nvm_files(arm_toolchain, tmp_path):
-    cfg = runs.config(3)
-    host = runs.host_q(cfg)
+def test_killed_qemu_resumes_from_its_nvm_files(arm_toolchain, cfg2, host2, tmp_path):
     with pytest.raises(FirmwareStopped):
-        runs.firmware("pil", cfg, tmp_path, kill_at_trial=2)
+        runs.firmware("pil", cfg2, tmp_path, kill_at_trial=2)   # SIGKILL to QEMU at tick 100 of trial 2
     assert list(tmp_path.glob("tcu_nvm_*.bin"))
-    part = LearningResult(method="proposed", t=np.arange(400) * 1e-3, u_initial=host[0][0],
-                          rmse_nm=list(host[2][:2]), max_error_nm=list(host[1][:2]))
-    res, info, report = runs.firmware("pil", cfg, tmp_path, resume=(part, 2))
-    assert report["resumed_at"] in (2, 3)
-    assert res.max_error_nm == host[1] and np.array_equal(runs.applied(res), host[0][2:])
+    part = LearningResult(method="proposed", t=np.arange(400) * 1e-3, u_initial=host2[0][0],
+                          rmse_nm=list(host2[2][:1]), max_error_nm=list(host2[1][:1]))
+    res, info, report = runs.firmware("pil", cfg2, tmp_path, resume=(part, 1))
+    assert report["resumed_at"] == 2                    # from the NVM file written after trial 1
+    assert res.max_error_nm == host2[1] and np.array_equal(runs.applied(res), host2[0][1:])

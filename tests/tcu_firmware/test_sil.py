@@ -78,13 +78,13 @@ def test_sil_aborts_when_measurements_stop_and_repeats_the_trial(host_cc, cfg, h
 @pytest.mark.slow
 def test_killed_sil_firmware_resumes_from_its_nvm(host_cc, cfg, host, tmp_path):
     with pytest.raises(FirmwareStopped):
-        runs.firmware("sil", cfg, tmp_path, kill_at_trial=2)
+        runs.firmware("sil", cfg, tmp_path, kill_at_trial=3)   # SIGKILL at tick 100 of trial 3
     assert sorted(p.name for p in tmp_path.glob("tcu_nvm_*.bin")) != []
     # what the Python side had seen up to the kill, as its checkpoint keeps it
     part = LearningResult(method="proposed", t=np.arange(400) * 1e-3, u_initial=host[0][0],
                           rmse_nm=list(host[2][:2]), max_error_nm=list(host[1][:2]))
     res, info, report = runs.firmware("sil", cfg, tmp_path, resume=(part, 2))
-    assert report["resumed_at"] in (2, 3)
+    assert report["resumed_at"] == 3                    # from the NVM slot written after trial 2
     assert res.max_error_nm == host[1] and res.rmse_nm == host[2]
     got = runs.applied(res)
     assert np.array_equal(got, host[0][2:])             # trial 3 as in the uninterrupted run
