@@ -35,9 +35,10 @@ INSTRUCTIONS_PER_TIMER_TICK = 40
 
 def check_args(args) -> None:
     """Refuse what a firmware run cannot do, before anything is written."""
-    from clutch_ilc.tcu.firmware import FIRMWARE_LAWS
+    from clutch_ilc.tcu.firmware import FIRMWARE_LAWS, _check_tools
 
     kind = args.tcu
+    _check_tools(kind)   # a missing compiler or QEMU: one line, before any work
     if args.method is not None and args.method not in FIRMWARE_LAWS:
         raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {args.method!r}")
     if args.kernel not in (None, "q", "target"):

@@ -117,3 +117,13 @@ def test_sil_other_laws_equal_host_q(host_cc, method, tmp_path):
     res, info, report = runs.firmware("sil", cfg, tmp_path, method)
     assert np.array_equal(runs.applied(res), cur) and res.max_error_nm == mx and res.rmse_nm == rmse
     assert not np.array_equal(cur[0], cur[1]) and info["ecu"]["bad_frames"] == 0
+
+
+def test_missing_toolchain_is_one_line_before_any_work(monkeypatch, capsys, tmp_path):
+    from clutch_ilc.tcu import firmware as fw
+
+    monkeypatch.setattr(fw, "missing_tools", lambda kind: ["qemu-system-arm"] if kind == "pil" else [])
+    assert main(["learn", "--tcu", "pil", "--iterations", "1", "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing qemu-system-arm" in err and "apt-get install" in err
+    assert not (tmp_path / "r").exists()
