@@ -20,7 +20,7 @@ from clutch_ilc.learning.loop import RunStopped
 from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, RUN_KERNELS, check_methods
 from clutch_ilc.learning.run import NoRunError, StoredRun, load_run, run_methods
 from clutch_ilc.learning.trial_path import BusSettings, EcuNotFound, RunMode
-from clutch_ilc.outdir import OutputExists
+from clutch_ilc.outdir import OutputExists, output_folder
 from clutch_ilc.tcu.node import BusTimeout
 from clutch_ilc.commands import _bus
 
@@ -72,6 +72,11 @@ def add_subparser(sub) -> None:
     p.add_argument("--method", choices=METHODS, default=None, help="learning law (default: proposed)")
     p.add_argument("--out", type=Path, default=Path("runs/learn"), metavar="DIR",
                    help="output directory (default: runs/learn)")
+    p.add_argument("--tcu", choices=("python", "sil", "pil"), default="python",
+                   help="which TCU learns: python (default: the TCU node of this package), sil (the C "
+                        "firmware of tcu_firmware/ built for this host) or pil (the firmware built for the "
+                        "Cortex-M4F, run in qemu-system-arm -M mps2-an386); sil and pil reach the "
+                        "in-process ECU over SLCAN on 127.0.0.1, in lockstep, in fixed point")
     _common(p)
     p.set_defaults(func=run_learn)
 
@@ -282,17 +287,39 @@ def format_table(summary: dict) -> str:
 
 
 def run_learn(args) -> int:
+    if args.tcu != "python":
+        from clutch_ilc.commands import _firmware
+        _firmware.check_args(args)
     cfg, methods, mode, stored = _resolve(args, [args.method] if args.method else None)
     methods = methods or ["proposed"]
     if len(methods) != 1:
         raise ConfigError(f"--resume {args.resume}: that is a compare run of {','.join(methods)}; "
                           f"resume it with compare")
+    if args.tcu != "python":
+        return _run_firmware(args, cfg, methods, stored)
     summary = _run(args, cfg, methods, mode, stored)
     out = stored.out if stored is not None else args.out
     print(format_table(summary))
     _print_bus(summary)
     figs = "" if args.no_plots else " and fig_*.png"
     print(f"wrote {out}/summary.json, config.toml, run.json, {methods[0]}/{figs}")
+    return 0
+
+
+def _run_firmware(args, cfg, methods: list[str], stored: StoredRun | None) -> int:
+    """learn --tcu sil|pil: the C firmware learns (clutch_ilc.commands._firmware)."""
+    from clutch_ilc.commands import _firmware
+
+    out = stored.out if stored is not None else args.out
+    with output_folder(out, reuse=bool(args.resume or args.force),
+                       exists_hint=f"continue its run with --resume {out}, or overwrite it with --force"):
+        summary = _firmware.run_firmware_learn(args, cfg, methods, out)
+    print(format_table(summary))
+    t = summary["tcu"]
+    print(f"tcu: {t['kind']} on {t['on']}; {t['lockstep_ticks_per_s']} ticks/s; ECU bad frames "
+          f"{t['ecu']['bad_frames']}" + (f"; {t['instructions_per_tick']} instructions per tick"
+                                         if "instructions_per_tick" in t else ""))
+    print(f"wrote {out}/summary.json, config.toml, run.json, {methods[0]}/")
     return 0
 
 

@@ -146,7 +146,7 @@ def run_methods(cfg: Config, methods: Sequence[str], out: Path, mode: RunMode, *
             _learn(cfg, methods, out, setups, states, trials, progress, results, timing)
             path, reported_timing = _recorded_path(resume.info, trials)
     wall = time.perf_counter() - started
-    extra = {"trial_path": path}
+    extra = {"trial_path": path, "tcu": {"kind": "python", "kernel": str(mode.kernel)}}
     if reported_timing and mode.realtime:  # lockstep timing is the machine's, not the run's: run.json only
         extra["bus_timing"] = reported_timing
     if mode.metrics_from == "measured":
