@@ -32,6 +32,7 @@ def add_subparser(sub) -> None:
 def run_ecu(args) -> int:
     from can_bridge.clock import MonotonicClock
     from can_bridge.faults import FaultyBus
+    from can_bridge.socketcan import rx_drops
     from firmware_sim.ecu_node import EcuNode
 
     cfg = load_config(args.config)
@@ -56,6 +57,7 @@ def run_ecu(args) -> int:
     print(f"clutch-ilc ecu: serving on {_bus.describe(bus_cfg)} ({mode}, seed {cfg.noise.seed}"
           f"{', frames to ' + str(args.log) if args.log else ''}{', faults ' + str(faults) if faults else ''}); "
           "Ctrl-C stops", file=sys.stderr, flush=True)
+    lost = None
     try:
         node.serve(stop)
     except KeyboardInterrupt:
@@ -63,11 +65,15 @@ def run_ecu(args) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        lost = rx_drops(bus)  # SocketCAN only: what the kernel dropped while the node was behind
         bus.shutdown()
     c = node.counters
+    refused = ", ".join(f"{k} {v}" for k, v in sorted(c.dropped_frames.items()) if v)
     print(f"clutch-ilc ecu: stopped after {c.trials_done} trials done ({c.trials_started} started), "
           f"{c.rejected_cmds} commands rejected, {c.deadline_misses} deadline misses, "
           f"{c.refused_starts} starts refused"
+          + (f"; frames not used: {refused}" if refused else "")
+          + (f"; {lost} frames lost in the socket's full receive buffer" if lost is not None else "")
           + ("; faults injected: " + ", ".join(f"{k} {v}" for k, v in bus.counts.items()) if faults else ""),
           file=sys.stderr)
     return 0

@@ -262,7 +262,9 @@ def _print_bus(summary: dict) -> None:
         j = t["period_jitter_ms"]
         misses = "n/a" if t["deadline_misses"] is None else t["deadline_misses"]
         print(f"  {name}: period jitter median {j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms; "
-              f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)")
+              f"deadline misses {misses}; missing samples {t['missing_samples']} ({t['trials']} trials)"
+              + ("" if t.get("rx_buffer_drops") is None
+                 else f"; {t['rx_buffer_drops']} frames dropped by the full socket receive buffer"))
 
 
 def _opt(value, fmt: str) -> str:

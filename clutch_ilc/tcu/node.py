@@ -51,6 +51,7 @@ import numpy as np
 
 from can_bridge import Codec
 from can_bridge.messages import EcuState, Message, TrialRequest
+from can_bridge.socketcan import rx_drops
 from can_bridge.supervision import LinkState, MessageSupervisor, Refusal, SupervisionSettings
 
 from clutch_ilc.tcu.errors import AbortReason, BusError, BusTimeout, ModeMismatch, TrialAborted
@@ -251,6 +252,7 @@ class TcuNode:
         """Play `current` (N,) [mA] as trial `trial` (>= 1) and return what came back."""
         u = np.ascontiguousarray(current, dtype=np.float64)
         n = u.shape[0]
+        drops_before = rx_drops(self.bus)
         self.start_trial(trial, n)
         out = BusTrial(t=np.arange(n) * self.Ts, current=u.copy(), torque_meas=np.full(n, np.nan),
                        x_hat=np.empty((n, 2)), torque_true=np.full(n, np.nan),
@@ -278,6 +280,8 @@ class TcuNode:
         out.ecu_deadline_misses = int(done["Status_DeadlineMisses"]) if "Status_DeadlineMisses" in done else None
         out.ecu_rejected_cmds = int(done["Status_RejectedCmds"]) if "Status_RejectedCmds" in done else None
         out.dropped_frames = dict(self.dropped)
+        if drops_before is not None:
+            out.rx_drops = rx_drops(self.bus) - drops_before
         self.budget.apply(trial, out)
         return out
 

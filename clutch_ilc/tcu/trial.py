@@ -72,6 +72,7 @@ class TrialTiming:
     arrival_s: np.ndarray
     missing: int = 0
     ecu_deadline_misses: int | None = None
+    rx_drops: int | None = None
 
 
 @dataclass(kw_only=True)
@@ -83,7 +84,9 @@ class BusTrial(TrialData):
     current [mA] (commanded); arrival_s [s] clock time at which each
     measurement was handled (NaN if it never came); missing: measurements that
     never came; ecu_deadline_misses, ecu_rejected_cmds: the ECU's counts of
-    the trial from its last `ECU_Status` (None if it sent none).
+    the trial from its last `ECU_Status` (None if it sent none); rx_drops:
+    frames the kernel dropped during the trial because the TCU's SocketCAN
+    receive buffer was full (None on other buses: can_bridge.socketcan).
     """
 
     current: np.ndarray
@@ -95,16 +98,18 @@ class BusTrial(TrialData):
     ecu_rejected_cmds: int | None = None
     has_bench_truth: bool = True
     dropped_frames: dict = field(default_factory=dict)
+    rx_drops: int | None = None
 
     @property
     def timing(self) -> TrialTiming:
-        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses)
+        return TrialTiming(self.arrival_s, self.missing, self.ecu_deadline_misses, self.rx_drops)
 
 
 def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
     """Tick-period jitter of the measurements' arrival, over trials: |period - Ts|
     per consecutive pair of ticks, median / p99 / max in ms; plus the ECU's
-    deadline misses and the samples that never came."""
+    deadline misses, the samples that never came and, on SocketCAN, the frames
+    the kernel dropped because the receive buffer was full (else None)."""
     dev = []
     for tr in trials:
         a = tr.arrival_s
@@ -112,6 +117,7 @@ def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
         dev.append(np.abs(np.diff(a)[ok] - Ts))
     dev = np.concatenate(dev) if dev else np.zeros(0)
     misses = [tr.ecu_deadline_misses for tr in trials]
+    drops = [tr.rx_drops for tr in trials if tr.rx_drops is not None]
     return {
         "period_jitter_ms": {
             "median": float(np.median(dev) * 1e3) if dev.size else None,
@@ -120,5 +126,6 @@ def timing_stats(trials: list[TrialTiming], Ts: float) -> dict:
         },
         "deadline_misses": int(sum(m for m in misses if m is not None)) if any(m is not None for m in misses) else None,
         "missing_samples": int(sum(tr.missing for tr in trials)),
+        "rx_buffer_drops": int(sum(drops)) if drops else None,
         "trials": len(trials),
     }
