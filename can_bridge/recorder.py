@@ -4,7 +4,11 @@
 bus and hands each frame to a `can.Logger` (the writer is chosen by the file
 suffix: .blf, .asc, .log (candump), .csv, .mf4 with python-can's MDF extra),
 so `python -m can.player` replays a run and `cantools decode` reads a candump
-log.  Sent frames are stamped with the wall time of sending (`is_rx=False`).
+log.  Sent frames are stamped with the wall time of sending (`is_rx=False`);
+received frames keep the bus's timestamp and are marked `is_rx=True`: the log
+tells what the node sent from what it received.  (python-can's SocketCAN bus
+marks every frame that a socket of this machine sent with `is_rx=False`, so on
+vcan0 the other node's frames would otherwise be logged as sent.)
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ class RecordingBus(can.BusABC):
     def _recv_internal(self, timeout: float | None):
         msg = self._bus.recv(timeout)
         if msg is not None:
+            msg.is_rx = True
             self._writer.on_message_received(msg)
         return msg, False
 
