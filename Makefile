@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-stamp
 SOURCES := pyproject.toml setup.py $(shell find clutch_model ilc_core firmware_sim can_bridge clutch_ilc -name '*.pyx' -o -name '*.pxd' -o -name '*.[ch]' | grep -v '/build/')
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test test-fast bench install clean
+.PHONY: demo test test-fast bench install clean vcan-vm-deps vcan-vm-test
 
 $(STAMP): $(SOURCES)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,12 +21,23 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/clutch-ilc compare --interface virtual --force --out $(DEMO_OUT)
 
-test: $(STAMP)
+# The SocketCAN tests (tests/socketcan) need a vcan0: where the kernel has none they run in
+# a small QEMU VM (scripts/vcan_vm).  vcan-vm-deps installs its Debian packages (as root,
+# with apt-get) and builds its kernel + initramfs into build/vcan-vm once; where it cannot,
+# it says why in one line and the tests skip (in CI they fail).
+test: $(STAMP) vcan-vm-deps
 	$(PY) -m pytest -q
 
 # the quick loop while developing: everything but the tests marked slow
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
+
+vcan-vm-deps:
+	-@$(PYTHON) scripts/vcan_vm/vm.py deps
+
+# only the SocketCAN tests, in the VM even where vcan0 exists
+vcan-vm-test: $(STAMP) vcan-vm-deps
+	CLUTCH_SOCKETCAN=vm $(PY) -m pytest -q -m socketcan tests/socketcan
 
 bench: $(STAMP)
 	$(VENV)/bin/clutch-ilc bench

@@ -1,6 +1,6 @@
 """`clutch-ilc ecu`, `learn` and `compare` on the bus, as a user runs them:
 bad bus input in one line, frame logs, the ECU in a second process over
-python-can-remote on 127.0.0.1, and vcan0 where the kernel has SocketCAN."""
+python-can-remote on 127.0.0.1 (on a real vcan0: tests/socketcan)."""
 from __future__ import annotations
 
 import json
@@ -212,23 +212,9 @@ def test_ecu_command_stops_cleanly_on_sigint(tmp_path):
         _stop(ecu)
 
 
-@pytest.mark.skipif(not _vcan0_available(), reason="no SocketCAN vcan0 on this machine (create it: "
-                    "sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0)")
-def test_learn_against_an_ecu_process_on_vcan0(tmp_path):
-    ecu = subprocess.Popen(CLI + ["ecu", "--interface", "socketcan", "--channel", "vcan0"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
-    try:
-        proc = run_cli(["learn", "--iterations", "5", "--out", "vcan", "--no-plots", "--quiet",
-                        "--interface", "socketcan", "--channel", "vcan0", "--ecu-wait", "20"], tmp_path)
-        assert proc.returncode == 0, proc.stderr
-    finally:
-        _stop(ecu)
-    local = run_cli(["learn", "--iterations", "5", "--out", "local", "--no-plots", "--quiet"], tmp_path)
-    assert local.returncode == 0, local.stderr
-    a = json.loads((tmp_path / "vcan" / "summary.json").read_text())
-    b = json.loads((tmp_path / "local" / "summary.json").read_text())
-    assert a["methods"]["proposed"]["max_error_nm"] == b["methods"]["proposed"]["max_error_nm"]
-
+# The ECU and the TCU in two processes on a real vcan0 (5 trials = --no-bus up to the DBC's
+# quantisation = this virtual bus exactly): tests/socketcan/test_vcan0.py, in a QEMU VM where
+# this kernel has no SocketCAN.
 
 def test_a_run_that_cannot_reach_its_ecu_writes_nothing(tmp_path, run_main):
     one_line_error(run_main(["learn", "--iterations", "1", "--out", "r", "--ecu", "bus", "--ecu-wait", "0.2"],

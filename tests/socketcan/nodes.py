@@ -1,0 +1,175 @@
+"""Helpers of the SocketCAN tests: the runs they compare, the ECU in a second process,
+an outside node written from the DBC alone.
+
+The second process is forked from the test process (`multiprocessing`'s fork
+context), so it starts with everything already imported: in the VM's emulated
+CPU a fresh interpreter spends 10-30 s importing NumPy, SciPy and python-can.
+It runs `clutch_ilc.cli.main(["ecu", ...])`, the code of `clutch-ilc ecu`.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import time
+from pathlib import Path
+
+import can
+import cantools
+
+REPO = Path(__file__).resolve().parents[2]
+DBC = REPO / "dbc" / "clutch.dbc"
+CHANNEL = os.environ.get("CLUTCH_SOCKETCAN_CHANNEL", "vcan0")
+#: the 5 lockstep trials every run of the comparison makes (seed 0, the shipped configuration)
+LEARN = ["learn", "--iterations", "5", "--seed", "0", "--no-plots", "--quiet"]
+#: where a host that boots the VM leaves the reference runs for the guest (see conftest)
+REFERENCE_ENV = "CLUTCH_SOCKETCAN_REFERENCE"
+
+
+def run_references(out: Path) -> Path:
+    """The runs the vcan0 run is compared with: `learn --no-bus` (out/nobus) and the
+    embedded default, python-can's virtual interface with the ECU in-process (out/virtual)."""
+    from clutch_ilc.cli import main
+
+    for name, extra in (("nobus", ["--no-bus"]), ("virtual", ["--interface", "virtual"])):
+        if not (out / name / "summary.json").exists():
+            code = main([*LEARN, *extra, "--out", str(out / name), "--force"])
+            if code != 0:
+                raise RuntimeError(f"learn {' '.join(extra)} failed with exit {code}")
+    return out
+
+
+# ---- the ECU in a second process ---------------------------------------------------------------
+def _ecu_main(argv: list[str], err_path: str) -> None:
+    import sys
+
+    from clutch_ilc.cli import main
+
+    # pytest's capture replaced sys.stdout/stderr (and fds 1, 2) in the parent: ours are a file
+    sys.stderr = open(err_path, "w", buffering=1)
+    sys.stdout = open(os.devnull, "w")
+    os.dup2(sys.stderr.fileno(), 2)
+    os.dup2(sys.stdout.fileno(), 1)
+    code = 70
+    try:
+        code = main(argv)
+    finally:
+        sys.stderr.flush()
+        os._exit(code)
+
+
+class EcuProcess:
+    """`clutch-ilc ecu --interface socketcan --channel CHANNEL [extra]` in a forked process.
+
+    `ensure()` starts it (once; again after `stop()`) and returns when it serves,
+    `stop()` sends SIGTERM (the ECU's Ctrl-C) and returns what it wrote on stderr,
+    its stop line last; nothing if it was not running."""
+
+    def __init__(self, workdir: Path, extra: tuple[str, ...] = ()):
+        self.workdir, self.extra = Path(workdir), tuple(extra)
+        self.proc: multiprocessing.Process | None = None
+        self.err: Path | None = None
+        self.starts = 0
+
+    def ensure(self, timeout_s: float = 120.0) -> "EcuProcess":
+        if self.proc is not None and self.proc.is_alive():
+            return self
+        # imported here, before the fork, so the child has them: what `clutch-ilc ecu` imports
+        import clutch_ilc.cli  # noqa: F401
+        import clutch_ilc.commands.ecu  # noqa: F401
+        import firmware_sim.ecu_node  # noqa: F401
+
+        self.starts += 1
+        self.err = self.workdir / f"ecu-{self.starts}.stderr"
+        argv = ["ecu", "--interface", "socketcan", "--channel", CHANNEL, *self.extra]
+        self.proc = multiprocessing.get_context("fork").Process(target=_ecu_main, args=(argv, str(self.err)),
+                                                                daemon=True)
+        self.proc.start()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            text = self.err.read_text() if self.err.exists() else ""
+            if "serving on" in text:
+                return self
+            if not self.proc.is_alive():
+                raise AssertionError(f"clutch-ilc ecu exited {self.proc.exitcode}: {text.strip()}")
+            time.sleep(0.05)
+        raise AssertionError(f"clutch-ilc ecu did not start within {timeout_s:g} s")
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stop(self, timeout_s: float = 30.0) -> str:
+        if self.proc is None:
+            return ""
+        if self.proc.is_alive():
+            os.kill(self.proc.pid, signal.SIGCONT)  # a test may have stopped it
+            os.kill(self.proc.pid, signal.SIGTERM)
+            self.proc.join(timeout_s)
+            if self.proc.is_alive():
+                self.proc.kill()
+                self.proc.join()
+        code, self.proc = self.proc.exitcode, None
+        text = self.err.read_text()
+        assert code == 0 and "Traceback" not in text, f"clutch-ilc ecu exited {code}: {text}"
+        return text
+
+
+# ---- a node from the DBC alone (SPEC §8.2), as in tests of the virtual bus -----------------------
+def crc8_autosar(data: bytes) -> int:
+    """CRC-8/AUTOSAR (poly 0x2F, init and xor-out 0xFF), bit by bit."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+class OutsideNode:
+    """Frames of dbc/clutch.dbc with the E2E of SPEC §8.2, from cantools and python-can only."""
+
+    def __init__(self, bus: can.BusABC):
+        self.bus = bus
+        self.db = cantools.database.load_file(str(DBC), strict=True)
+        self.counter: dict[str, int] = {}
+
+    def _e2e(self, msg, data: bytearray) -> bytearray:
+        crc = next(s for s in msg.signals if s.name.endswith("_CRC"))
+        i = crc.start // 8
+        did = int(msg.dbc.attributes["E2E_DataID"].value)
+        data[i] = crc8_autosar(bytes([did & 0xFF, did >> 8]) + bytes(data[:i] + data[i + 1:]))
+        return data
+
+    def frame(self, name: str, *, bad_crc: bool = False, **signals) -> can.Message:
+        msg = self.db.get_message_by_name(name)
+        c = self.counter.get(name, -1) + 1 & 0xF
+        self.counter[name] = c
+        signals[next(s.name for s in msg.signals if s.name.endswith("_Counter"))] = c
+        signals[next(s.name for s in msg.signals if s.name.endswith("_CRC"))] = 0
+        data = self._e2e(msg, bytearray(msg.encode(signals)))
+        if bad_crc:
+            i = next(s for s in msg.signals if s.name.endswith("_CRC")).start // 8
+            data[i] ^= 0x5A
+        return can.Message(arbitration_id=msg.frame_id, data=bytes(data), is_extended_id=False)
+
+    def send(self, name: str, **kw) -> None:
+        self.bus.send(self.frame(name, **kw))
+
+    def wait_for(self, name: str, timeout_s: float = 10.0, **want):
+        """The next `name` frame whose decoded signals include `want`, or None."""
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            raw = self.bus.recv(left)
+            if raw is None or raw.is_error_frame or raw.is_remote_frame:
+                continue
+            try:
+                msg = self.db.get_message_by_frame_id(raw.arbitration_id)
+            except KeyError:
+                continue
+            if msg.name != name:
+                continue
+            values = msg.decode(bytes(raw.data), decode_choices=True)
+            if all(str(values[k]) == str(v) for k, v in want.items()):
+                return values
+        return None
