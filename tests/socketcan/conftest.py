@@ -170,9 +170,11 @@ class GuestTest(pytest.Item):
         try:
             outcome, text = self.guest.outcome(self.nodeid)
         except Unavailable as exc:
+            outcome, text = "unavailable", str(exc)
+        if outcome == "unavailable":
             if in_ci():
-                pytest.fail(f"{exc} (CI: the SocketCAN tests must run)", pytrace=False)
-            pytest.skip(str(exc))
+                pytest.fail(f"{text} (CI: the SocketCAN tests must run)", pytrace=False)
+            pytest.skip(text)
         if outcome == "skipped":
             pytest.skip(f"in the VM: {text}")
         if outcome == "failed":

@@ -29,11 +29,14 @@ REFERENCE_ENV = "CLUTCH_SOCKETCAN_REFERENCE"
 def run_references(out: Path) -> Path:
     """The runs the vcan0 run is compared with: `learn --no-bus` (out/nobus) and the
     embedded default, python-can's virtual interface with the ECU in-process (out/virtual)."""
+    import contextlib
+
     from clutch_ilc.cli import main
 
     for name, extra in (("nobus", ["--no-bus"]), ("virtual", ["--interface", "virtual"])):
         if not (out / name / "summary.json").exists():
-            code = main([*LEARN, *extra, "--out", str(out / name), "--force"])
+            with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):  # the table: not needed
+                code = main([*LEARN, *extra, "--out", str(out / name), "--force"])
             if code != 0:
                 raise RuntimeError(f"learn {' '.join(extra)} failed with exit {code}")
     return out
