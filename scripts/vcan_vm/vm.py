@@ -79,12 +79,16 @@ def can_apt() -> bool:
 _apt_updated = False
 
 
-def apt_update() -> None:
+def apt_update(force: bool = False) -> None:
+    """apt-get update, once, and not at all when the lists are an hour old or newer (another
+    target of `make test` may just have run it)."""
     global _apt_updated
-    if not _apt_updated:
-        log("apt-get update")
-        _run(["apt-get", "update", "-qq"], "apt-get update")
-        _apt_updated = True
+    lists = [p for p in Path("/var/lib/apt/lists").glob("*_Packages*")] if not force else []
+    if _apt_updated or (lists and time.time() - max(p.stat().st_mtime for p in lists) < 3600):
+        return
+    log("apt-get update")
+    _run(["apt-get", "update", "-qq"], "apt-get update")
+    _apt_updated = True
 
 
 def install_deps() -> str:
@@ -98,8 +102,13 @@ def install_deps() -> str:
                 f"{' '.join(missing)})")
     apt_update()
     log(f"apt-get install {' '.join(missing)}")
-    _run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", *missing], "apt-get install",
-         env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+    install = ["apt-get", "install", "-y", "-qq", "--no-install-recommends", *missing]
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    try:
+        _run(install, "apt-get install", env=env)
+    except VmError:  # lists too old for these packages' versions: update and try once more
+        apt_update(force=True)
+        _run(install, "apt-get install", env=env)
     still = missing_packages()
     return f"still missing after apt-get install: {' '.join(still)}" if still else ""
 
@@ -179,7 +188,7 @@ def kernel_package() -> str:
         if found:
             return found[0]
         if attempt == 0 and can_apt():
-            apt_update()
+            apt_update(force=True)
     raise VmError(f"apt-cache knows no {KERNEL_META} (run apt-get update as root, on Debian)")
 
 
@@ -215,7 +224,14 @@ def build(force: bool = False) -> Image:
     with tempfile.TemporaryDirectory(dir=BUILD, prefix="kernel-") as tmp:
         tmp = Path(tmp)
         log(f"apt-get download {pkg}")
-        _run(["apt-get", "download", "-qq", pkg], f"apt-get download {pkg}", cwd=tmp)
+        try:
+            _run(["apt-get", "download", "-qq", pkg], f"apt-get download {pkg}", cwd=tmp)
+        except VmError:
+            if not can_apt():
+                raise
+            apt_update(force=True)  # lists older than the mirror: that version is gone
+            pkg = kernel_package()
+            _run(["apt-get", "download", "-qq", pkg], f"apt-get download {pkg}", cwd=tmp)
         debs = sorted(tmp.glob("*.deb"))
         if not debs:
             raise VmError(f"apt-get download {pkg} left no .deb")

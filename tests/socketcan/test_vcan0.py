@@ -28,9 +28,9 @@ from can_bridge.socketcan import receive_buffer, rx_drops, set_receive_buffer
 
 from .nodes import CHANNEL, DBC, LEARN, REFERENCE_ENV, EcuProcess, OutsideNode, run_references
 
-pytestmark = pytest.mark.socketcan
+pytestmark = [pytest.mark.socketcan, pytest.mark.slow]  # slow: one VM boot for all (make test-fast skips them)
 
-#: SPEC §8.3 as tests/test_bus_loop.py checks it: bus = direct loop up to the DBC's quantisation
+#: SPEC §8.3 as tests/system/test_bus_loop.py checks it: bus = direct loop up to the DBC's quantisation
 ABS_NM, REL = 0.05, 0.02
 N_TICKS = 400
 
@@ -198,10 +198,10 @@ def _tcu(bus, **kw):
     """A TcuNode whose observer has a zero gain table: the transport does not depend on the
     gains, and their design (a minute of emulated CPU in the VM) is spared."""
     from can_bridge.clock import MonotonicClock
-    from clutch_ilc.config import load_config
-    from clutch_ilc.tcu_node import TcuNode
-    from ilc_core.observer import Observer, ObserverGains, x1_limit
-    from ilc_core.trajectory import SPOOL_TRAVEL
+    from clutch_ilc.config.loader import load_config
+    from clutch_ilc.tcu.node import TcuNode
+    from clutch_model.params import SPOOL_TRAVEL
+    from ilc_core.observer.observer import Observer, ObserverGains, x1_limit
 
     cfg = load_config(None)
     P = cfg.nominal_params
@@ -348,8 +348,8 @@ def _realtime_ecu(channel, conn):
     import threading
 
     from can_bridge.clock import MonotonicClock
-    from clutch_ilc.config import load_config
-    from clutch_ilc.factory import make_plant
+    from clutch_ilc.config.factory import make_plant
+    from clutch_ilc.config.loader import load_config
     from firmware_sim.ecu_node import EcuNode
 
     stop = threading.Event()
@@ -368,8 +368,8 @@ def _realtime_ecu(channel, conn):
 def test_realtime_on_vcan0_reports_jitter_and_deadline_misses(ecu, numbers):
     import multiprocessing
 
-    from clutch_ilc.bus_session import BusTrials
-    from clutch_ilc.tcu_node import SampleBudget, TrialAborted
+    from clutch_ilc.tcu.node import SampleBudget, TrialAborted
+    from clutch_ilc.tcu.session import BusTrials
 
     ecu.stop()  # the lockstep ECU would answer this TCU too
     ctx = multiprocessing.get_context("fork")
