@@ -114,8 +114,14 @@ def test_the_runs_log_reads_back_and_decodes_with_cantools(vcan_run, numbers):
     assert vcan_run["t0"] - 1.0 <= rx_t.min() and rx_t.max() <= vcan_run["t1"] + 1.0
 
     # the last trial as the log has it = as the TCU stored it (trial_last.csv)
-    last_start = max(i for i, (name, m) in enumerate(named) if name == "TCU_TrialCtrl"
-                     and db.decode_message(m.arbitration_id, m.data)["TrialCtrl_Request"] == "start")
+    starts: dict[int, int] = {}  # trial -> its first start frame (a start whose answer is late is resent)
+    for i, (name, m) in enumerate(named):
+        if name == "TCU_TrialCtrl":
+            v = db.decode_message(m.arbitration_id, m.data)
+            if v["TrialCtrl_Request"] == "start":
+                starts.setdefault(v["TrialCtrl_Trial"], i)
+    assert sorted(starts) == [1, 2, 3, 4, 5]
+    last_start = starts[5]
     ticks: dict[str, list[dict]] = {"TCU_ClutchCmd": [], "ECU_ClutchMeas": [], "ECU_BenchTruth": []}
     for name, m in named[last_start:]:
         if name not in ticks:
@@ -144,9 +150,17 @@ def test_the_runs_log_reads_back_and_decodes_with_cantools(vcan_run, numbers):
     np.testing.assert_allclose(true, col("torque_true_nm"), atol=1e-9)
     np.testing.assert_allclose(cmd, col("current_ma"), atol=0.05 + 1e-9)  # 0.1 mA resolution
 
-    span = rx_t.max() - rx_t.min()
-    numbers("lockstep_ticks_per_s", f"{5 * N_TICKS / span:.0f}")
-    numbers("frames_per_s", f"{len(frames) / span:.0f}")
+    # the trials' own time, from each start to the last frame before the next start (the run's
+    # set-up, the observer design before the first trial, is not bus time)
+    first = [starts[k] for k in sorted(starts)]
+    spans, in_trials = [], 0
+    for i, j in zip(first, first[1:] + [len(named)]):
+        end = max(k for k in range(i, j) if named[k][0] in ("ECU_ClutchMeas", "ECU_BenchTruth"))
+        spans.append(named[end][1].timestamp - named[i][1].timestamp)
+        in_trials += end + 1 - i
+    assert len(spans) == 5 and all(x > 0 for x in spans)
+    numbers("lockstep_ticks_per_s", f"{5 * N_TICKS / sum(spans):.0f}")
+    numbers("frames_per_s", f"{in_trials / sum(spans):.0f}")
 
 
 def test_an_outside_node_on_vcan0_gets_a_bad_crc_refused(ecu):
