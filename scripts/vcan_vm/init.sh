@@ -31,8 +31,16 @@ mount -t devtmpfs devtmpfs $R/dev
 mkdir -p $R/dev/shm $R/dev/pts
 mount -t tmpfs -o mode=1777 shm $R/dev/shm          # POSIX semaphores and shared memory (multiprocessing)
 mount -t devpts devpts $R/dev/pts
-for d in tmp var/tmp run; do                        # RAM where programs write (HOME is /tmp/home;
-    [ -d $R/$d ] && mount -t tmpfs -o mode=1777 tmpfs $R/$d   # /root stays: a venv's python may live there)
+# RAM where programs write, over what the host has there (a clone in /tmp stays visible):
+# an overlay with the host's folder below and a tmpfs above; a plain tmpfs if that fails.
+# HOME is /tmp/home; /root stays as it is (a venv's python may live there).
+mkdir -p /ovl && mount -t tmpfs -o mode=755 ovl /ovl
+for d in tmp var/tmp run; do
+    [ -d $R/$d ] || continue
+    n=$(echo $d | tr / _)
+    mkdir -p /ovl/$n/up /ovl/$n/work && chmod 1777 /ovl/$n/up
+    mount -t overlay -o lowerdir=$R/$d,upperdir=/ovl/$n/up,workdir=/ovl/$n/work overlay $R/$d \
+        || mount -t tmpfs -o mode=1777 tmpfs $R/$d
 done
 mkdir -p $R/run/vcan-vm
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000 results $R/run/vcan-vm \

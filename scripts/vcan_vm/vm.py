@@ -4,8 +4,9 @@
 The guest is a stock Debian kernel (linux-image-amd64, taken with `apt-get
 download` and `dpkg-deb -x`, never installed into the host's /boot) with an
 initramfs of busybox-static and the CAN and 9p modules.  It sees the host's
-root read-only over 9p (RAM where programs write: /tmp, /var/tmp, /run, /root,
-/dev/shm), so it runs the project's own `.venv`; a second 9p share is the one
+root read-only over 9p (RAM where programs write: overlays on /tmp, /var/tmp
+and /run, so a clone in /tmp stays visible; /dev/shm; HOME is /tmp/home), so it
+runs the project's own `.venv`; a second 9p share is the one
 writable folder (the job script, the results, e.g. junit XML); the job's exit
 status comes back through a second serial port.  The guest has no network
 device (`-nic none`): nothing it does leaves this machine.
@@ -44,7 +45,7 @@ TOOLS = {"qemu-system-x86_64": "qemu-system-x86", "busybox": "busybox-static", "
          "cpio": "cpio", "ip": "iproute2"}
 KERNEL_META = "linux-image-amd64"
 #: kernel modules of the initramfs (their dependencies come along, in order)
-MODULES = ("virtio_pci", "9pnet_virtio", "9p", "can", "can-raw", "vcan", "vxcan")
+MODULES = ("virtio_pci", "9pnet_virtio", "9p", "overlay", "can", "can-raw", "vcan", "vxcan")
 MEMORY_MB = 1536
 #: TCG's CPU: x86-64-v2 without AVX (NumPy's baseline); measured faster here than "max", whose AVX
 #: paths TCG emulates at a higher cost
