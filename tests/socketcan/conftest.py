@@ -114,8 +114,9 @@ class GuestRun:
                                  env={REFERENCE_ENV: "/run/vcan-vm/host"})
         junit = results / "junit.xml"
         if run.returncode not in (0, 1) or not junit.exists():
-            raise vm.VmError(f"the guest's pytest exited {run.returncode} without results: "
-                             f"{run.console_tail(3).splitlines()[-1:] or ''} (console: {run.console})")
+            last = (run.console_tail(3).splitlines() or [""])[-1]
+            raise vm.VmError(f"the guest's job exited {run.returncode} without results: {last} "
+                             f"(console: {run.console})")
         self.results, self.numbers, self.guest_s = parse_junit(junit)
 
 
@@ -198,7 +199,7 @@ def pytest_collection_modifyitems(session, config, items):
     mode, why = decide()
     if mode == "direct":
         return
-    if mode == "skip" and not in_ci():
+    if mode == "skip" and (not in_ci() or os.environ.get("CLUTCH_SOCKETCAN", "").strip().lower() == "off"):
         for i in ours:
             items[i].add_marker(pytest.mark.skip(reason=why))
         return
