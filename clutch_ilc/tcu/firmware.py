@@ -117,7 +117,7 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
                 answer_timeout_s: float | None = None, setup=None) -> tuple[str, int]:
     """(C source of TCU_CAL, cal_id) for `method` under `cfg` (fixed point);
     answer_timeout_s: SPEC §8.3's 2 s unless given (tests of the PIL abort)."""
-    from can_bridge import Codec
+    from can_bridge import Codec, packer
     from ilc_core.fixed import fixedpoint as fp
     from ilc_core.fixed.tables import block_exponent, quantize
 
@@ -171,8 +171,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     coef_u = fp.qfilter_coefficients(law.update_cutoff_hz, law.Ts) if upd else np.zeros(5, np.int32)
     u0 = np.asarray(setup.u0, float)
     u0_q = quantize(u0, "u")
-    to_raw = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"].to_raw
-    u0_raw = [to_raw(float(v)) for v in u0]
+    current = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"]
+    u0_raw = [packer.to_raw(current, float(v)) for v in u0]
 
     if method != "proposed":   # only q_proposed reads the gains and z_ref: no flash for them
         Gm, zr = np.zeros(1, np.int32), np.zeros(1, np.int32)

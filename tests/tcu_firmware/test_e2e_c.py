@@ -12,7 +12,7 @@ import can
 import numpy as np
 import pytest
 
-from can_bridge import Codec
+from can_bridge import Codec, packer
 from can_bridge.e2e import e2e_crc
 from can_bridge.supervision import MessageSupervisor, SupervisionSettings
 from clutch_ilc.tcu import firmware as fw
@@ -130,7 +130,10 @@ def test_counter_rules_same_as_python(lib):
 def test_current_conversion_equals_the_codec_for_every_q16_value(lib):
     """ClutchCmd_Current raw of a Q16 current: the firmware's integer rounding and
     the codec's float rule (floor(u / 0.1 + 0.5)) agree on every value 0..1200 mA."""
-    ref_to_raw = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"].to_raw
+    current = Codec()._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"]
+
+    def ref_to_raw(value):
+        return packer.to_raw(current, value)
     c_raw = np.vectorize(lib.tcu_current_raw, otypes=[np.int64])
     total = 0
     step = 1 << 21
