@@ -38,7 +38,9 @@ def test_pil_equals_host_q_through_faults_and_counts_instructions(arm_toolchain,
 
     res, info, report = runs.firmware("pil", cfg2, tmp_path, link=link, answer_timeout_s=0.3)
     assert [f for f, _ in links[0].done_faults] == ["corrupt", "repeat", "stop"]
-    assert report["refused_bad_crc"] == 1 and report["refused_counter_repeated"] == 1
+    # the injected corruption and repeat are refused; on a loaded host a command resent after a
+    # late answer makes the ECU repeat its stored measurement, which is refused as a repeat too
+    assert report["refused_bad_crc"] == 1 and report["refused_counter_repeated"] >= 1
     assert report["discard_timeout"] == 1 and res.discarded == [{"trial": 2, "reason": "abandoned_by_tcu"}]
     # bit for bit the host's --kernel q run: nothing refused reached the observer, the repeat is the same trial
     assert np.array_equal(runs.applied(res), host2[0]) and res.max_error_nm == host2[1] and res.rmse_nm == host2[2]
