@@ -89,18 +89,20 @@ class FaultLink(can.BusABC):
     corrupt : {(trial, tick)}: flip one payload bit of that ECU_ClutchMeas (CRC fails).
     repeat : {(trial, tick)}: send the previous ECU_ClutchMeas again just before it
         (an out-of-sequence frame: its counter repeats).
-    stop : (trial, tick): from that tick of the first attempt of that trial on,
-        nothing the ECU sends reaches the firmware (the measurements stop).
+    stop : (trial, tick): the first time the ECU reaches that tick of that trial,
+        from there on nothing the ECU sends reaches the firmware (the measurements
+        stop) until the firmware starts the next attempt. One shot: a start resent
+        on a loaded host (two starts for one attempt) does not move or skip it.
     """
 
     def __init__(self, bus, corrupt=(), repeat=(), stop=None):
         self._bus = bus
         self.corrupt, self.repeat, self.stop = set(corrupt), set(repeat), stop
         self.codec = Codec()
-        self.trial, self.tick, self.attempts = 0, -1, {}
+        self.trial, self.tick = 0, -1
         self.prev_meas = None
         self.t_last_meas = self.t_abort = self.t_stop = None
-        self.stopped = False
+        self.stopped = self.stop_fired = False
         self.done_faults = []
         super().__init__(channel=None)
 
@@ -109,8 +111,8 @@ class FaultLink(can.BusABC):
         if d.name == "ECU_ClutchMeas":
             self.tick += 1
             key = (self.trial, self.tick)
-            if self.stop == key and self.attempts.get(self.trial) == 1:
-                self.stopped = True
+            if self.stop == key and not self.stop_fired:
+                self.stopped = self.stop_fired = True
                 self.t_stop = self.t_last_meas      # the last measurement the firmware got
                 self.done_faults.append(("stop", key))
             if not self.stopped:
@@ -140,7 +142,6 @@ class FaultLink(can.BusABC):
             if d.name == "TCU_TrialCtrl" and d.signals.get("TrialCtrl_Request") == "start":
                 # the ECU handles this start next: its measurements from here are the new attempt's
                 self.trial, self.tick = d.signals["TrialCtrl_Trial"], -1
-                self.attempts[self.trial] = self.attempts.get(self.trial, 0) + 1
                 self.stopped = False
         return msg, False
 
