@@ -231,8 +231,9 @@ def run_learning_on(source: TrialSource, law: LearningLaw, torque_ref: np.ndarra
             if on_discard is not None:
                 on_discard(i, exc)
             if in_a_row >= max_consecutive_discards:
+                kept = f"trials 1..{i - 1} are kept" if i > 1 else "no trial was kept"
                 raise RunStopped(f"{law.name}: trial {i} discarded {in_a_row} times in a row (last: {exc}); "
-                                 f"trials 1..{i - 1} are kept") from None
+                                 f"{kept}") from None
             continue
         in_a_row = 0
         x_hat = rec.x_hat

@@ -107,7 +107,7 @@ def test_realtime_heavy_loss_stops_the_run_rather_than_learning_from_it(cfg, sha
     # 3 % loss both ways: ~36 bad ticks a trial against a budget of 20
     from clutch_ilc.learning.loop import RunStopped
 
-    with pytest.raises(RunStopped, match=r"trial 1 discarded 5 times in a row .*budget of 20 bad ticks"):
+    with pytest.raises(RunStopped, match=r"trial 1 discarded 5 times in a row .*budget of 20 bad ticks.*; no trial was kept"):
         learn(cfg, shared, realtime=True, spec="drop=0.03,seed=11", trials=3)
 
 
