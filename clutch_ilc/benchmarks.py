@@ -171,8 +171,15 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
 
     clock = time.perf_counter_ns
     result = {}
-    for name, kernel, runs in (("norm_optimal", "f64", 50), ("norm_optimal_oracle", "oracle", 3)):
-        law = build_method(cfg, "norm-optimal", kernel=kernel, shared=(ref, None)).law.law
+    from ilc_core.laws.ilc import QFilterSettings
+    from ilc_core.laws.norm_optimal import NormOptimalLaw
+
+    f64 = build_method(cfg, "norm-optimal", kernel="f64", shared=(ref, None)).law.law
+    # the oracle is no run kernel (--kernel): the same law, built with kernel="oracle"
+    oracle = NormOptimalLaw(f64.params, ref, f64.Ts, w_u=f64.w_u, w_d=f64.w_d, schedule=f64.schedule,
+                            qfilter=QFilterSettings(cutoff_hz=f64.cutoff_hz), substeps=f64.substeps,
+                            kernel="oracle")
+    for name, law, runs in (("norm_optimal", f64, 50), ("norm_optimal_oracle", oracle, 3)):
         times = []
         for _ in range(runs):
             t0 = clock()

@@ -177,3 +177,12 @@ def test_real_plant_bench_returns_both_kernels():
     result = benchmarks.REGISTRY["plant_tick_ns"]()
     assert set(result) == {"compiled", "oracle"}
     assert all(isinstance(v, float) and v > 0 for v in result.values())
+
+
+def test_real_update_bench_times_every_law_and_the_oracles_are_slower():
+    # the bench builds its laws as the CLI does: a change to the method wiring must not break it
+    result = benchmarks.REGISTRY["ilc_update_us"]()
+    for key in ("f64", "oracle", "q", "conventional_f64", "conventional_q", "norm_optimal",
+                "norm_optimal_oracle"):
+        assert result[key] > 0, key
+    assert result["norm_optimal_oracle/norm_optimal"] > 1     # dense O(N^3) against the O(N) sweeps
