@@ -100,9 +100,10 @@ def build(name: str, compiler: str, sources, include_dirs, flags, link_flags=(),
     return out
 
 
-def arm_elf(name: str, sources, include_dirs, opt: str = "-O2", *, headers=(), stack_usage=False) -> Path:
-    """A Cortex-M4F ELF with the board support of target/mps2_an386."""
-    flags = ARM_FLAGS + (opt,) + (("-fstack-usage",) if stack_usage else ())
+def arm_elf(name: str, sources, include_dirs, opt: str = "-O2", *, headers=(), stack_usage=False,
+            defines=()) -> Path:
+    """A Cortex-M4F ELF with the board support of target/mps2_an386 (defines: -D flags)."""
+    flags = ARM_FLAGS + (opt,) + tuple(defines) + (("-fstack-usage",) if stack_usage else ())
     srcs = list(sources) + [BOARD / s for s in BOARD_SOURCES]
     return build(name, "arm-none-eabi-gcc", srcs, [*include_dirs, BOARD], flags,
                  ("-T", str(BOARD / "link.ld"), *ARM_LINK), headers=headers)

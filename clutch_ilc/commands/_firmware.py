@@ -42,8 +42,9 @@ def check_args(args) -> None:
     if args.method is not None and args.method not in FIRMWARE_LAWS:
         raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {args.method!r}")
     if args.kernel not in (None, "q", "target"):
-        raise ConfigError(f"--tcu {kind} runs the firmware's fixed-point arithmetic: use --kernel q or leave "
-                          f"--kernel out (the host run of the same arithmetic is --tcu python --kernel q)")
+        raise ConfigError(f"--tcu {kind} runs the firmware's arithmetic (fixed point; norm-optimal in float32): "
+                          f"use --kernel target or leave --kernel out (the host run of the same arithmetic is "
+                          f"--tcu python --kernel target)")
     if args.no_bus or args.realtime or args.inject or args.log or args.interface not in (None, "virtual") \
             or args.ecu != "auto":
         raise ConfigError(f"--tcu {kind} has its own link (SLCAN on 127.0.0.1) and runs lockstep: "
@@ -79,15 +80,16 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
         raise ConfigError(f"the TCU firmware ships {', '.join(fw.FIRMWARE_LAWS)}, not {method!r}")
     n = cfg.learning.iterations
     started = time.perf_counter()
-    setup = build_method(cfg, method, kernel="q")
+    kernel = fw.FIRMWARE_KERNEL[method]
+    setup = build_method(cfg, method, kernel=kernel)
     cal = fw.write_calibration(cfg, method, expect_bench_truth=not args.no_bench_truth, setup=setup)
-    image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
+    image = fw.build_sil(cal, method) if kind == "sil" else fw.build_pil(cal, method)
     d = out / method
     d.mkdir(parents=True, exist_ok=True)
     ck_path = d / checkpoint.NAME
     digest = checkpoint.config_digest(cfg)
     meta = {"method": method, "config_sha256": digest, "seed": cfg.noise.seed, "iterations": n, "tcu": kind}
-    run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n, "kernel": "q",
+    run_info = {"command": sys.argv, "methods": methods, "seed": cfg.noise.seed, "iterations": n, "kernel": kernel,
                 "tcu": kind, "python": platform.python_version(), "numpy": np.__version__}
     resume = None
     if args.resume:
@@ -134,7 +136,8 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
         if bar is not None:
             bar.close()
     report = proc.report() or {}
-    tcu = {"kind": kind, **target_info(image, kind), "law": method, "arithmetic": "fixed point (kernel q)",
+    tcu = {"kind": kind, **target_info(image, kind), "law": method,
+           "arithmetic": "float32 (kernel target)" if method == "norm-optimal" else "fixed point (kernel q)",
            "lockstep_ticks_per_s": info["ticks_per_s"], "ecu": info["ecu"], "firmware": report}
     if kind == "pil" and report.get("ticks"):
         per = INSTRUCTIONS_PER_TIMER_TICK / report["ticks"]

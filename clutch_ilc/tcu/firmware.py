@@ -19,8 +19,10 @@ and the processes that run it.
   127.0.0.1), has the caller open python-can's `slcan` interface on it
   (`clutch_ilc.commands._bus.open_slcan`) and stops it by its pid.
 
-Which laws the firmware ships: `FIRMWARE_LAWS` (the C side's LAWS table in
-tcu_firmware/src/tcu_app.c has the same order).
+Which laws the firmware ships: `FIRMWARE_LAWS`, one image per law (the build
+passes -DTCU_LAW=<id>, tcu_firmware/src/tcu_cal.h): proposed, conventional and
+plead in fixed point (as `--kernel q` runs them), norm-optimal in float32 (as
+`--kernel target` runs it: ilc_core/csrc/f32_norm_optimal.c).
 """
 from __future__ import annotations
 
@@ -50,12 +52,13 @@ MPS2 = FIRMWARE / "platform" / "mps2_an386"
 DBC = ROOT / "dbc" / "clutch.dbc"
 CACHE = bt.CACHE / "tcu_firmware"
 
-#: method name -> index of the C LAWS table (tcu_app.c); norm-optimal in float32
-#: (ilc_core/csrc/f32_norm_optimal.c) would be one entry on each side plus its tables
-FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2}
+#: method name -> TCU_LAW of its image (tcu_firmware/src/tcu_cal.h): one law per image
+FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2, "norm-optimal": 3}
+#: the host kernel choice whose arithmetic each law's firmware runs (`learn --kernel ...`)
+FIRMWARE_KERNEL = {"proposed": "q", "conventional": "q", "plead": "q", "norm-optimal": "target"}
 
 APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c", GENERATED / "clutch.c"] + \
-    [bt.CSRC / s for s in bt.FIXED_SOURCES]
+    [bt.CSRC / s for s in bt.FIXED_SOURCES + bt.FLOAT_SOURCES]
 INCLUDES = [SRC, GENERATED, bt.CSRC]
 INSTALL_HINT = bt.INSTALL_HINT
 N_MAX = 400
@@ -113,9 +116,71 @@ def _arr(ctype: str, name: str, values) -> str:
     return f"static const {ctype} {name}[{len(vals)}] = {{{body}}};\n"
 
 
+def _f32(x) -> str:
+    """A C float literal of float32(x), exact (hexadecimal)."""
+    return float(np.float32(x)).hex() + "f"
+
+
+def _f64(x) -> str:
+    return float(x).hex()
+
+
+def _norm_optimal_block(cfg, setup, n: int) -> str:
+    """The float32 calibration of norm-optimal (tcu_cal_no_t): what
+    NormOptimalLaw._update_f32 hands the kernel, rounded as it rounds it."""
+    from can_bridge import Codec
+    from ilc_core.laws.norm_optimal import PhasedSchedule, f32_table_values
+
+    inner = setup.law.law
+    if inner.substeps != setup.observer.substeps:
+        raise ConfigError(f"norm-optimal linearises at {inner.substeps} sub-steps, the observer steps "
+                          f"{setup.observer.substeps}: the firmware has one [observer] substeps")
+    codec = Codec()
+    cur = codec._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"]
+    meas = codec._plan("ECU_ClutchMeas").by_name["ClutchMeas_Torque"]
+    if cur.offset != 0 or meas.offset != 0:
+        raise ConfigError("the firmware's float32 conversions assume DBC offsets of 0 for "
+                          "ClutchCmd_Current and ClutchMeas_Torque")
+    v = f32_table_values(inner.params)
+    t, k = v["tables"], v["consts"]
+    sched = inner.schedule
+    if isinstance(sched, PhasedSchedule):
+        fill_s, ramp_s, after = sched.fill, sched.ramp, np.asarray(inner._after, float)
+    else:
+        fill_s = ramp_s = sched
+        after = np.zeros(n)
+    # (fill_i, ramp_i) for the update after trial i = 1 .. iterations - 1 (at least one pair)
+    pairs = [x for i in range(1, max(2, int(cfg.learning.iterations))) for x in (fill_s.beta(i), ramp_s.beta(i))]
+    farr = lambda name, vals: (f"static const float {name}[{len(vals)}] = {{"  # noqa: E731
+                               + ",".join(_f32(x) for x in np.asarray(vals).ravel()) + "};\n")
+    darr = lambda name, vals: (f"static const double {name}[{len(vals)}] = {{"  # noqa: E731
+                               + ",".join(_f64(x) for x in np.asarray(vals, float).ravel()) + "};\n")
+    f = lambda x: _f32(x)  # noqa: E731
+    x0 = np.asarray(setup.observer.x_hat0, float)
+    from ilc_core.laws.ilc import U_MAX, U_MIN
+    arrays = "".join([farr("NO_F0", t["F0"]), farr("NO_DF0", t["dF0"]), farr("NO_C", t["c"]),
+                      farr("NO_DC", t["dc"]), farr("NO_DH", t["dh"]), farr("NO_U0", setup.u0),
+                      farr("NO_YREF", inner.y_ref0), darr("NO_AFTER", after), darr("NO_BETA", pairs)])
+    body = f"""
+static const tcu_cal_no_t TCU_CAL_NO = {{
+    .model = {{NO_F0, NO_DF0, NO_C, NO_DC, NO_DH, {t["F0"].shape[0]}, {f(k["inv_step"])}, {f(k["k2"])},
+              {f(k["inv_A_p"])}, {f(k["P_s"])}, {f(k["P_t"])}, {f(k["A_s_cs"])}, {f(k["k_s_cs"])}, {f(k["g"])}}},
+    .u0 = NO_U0, .y_ref = NO_YREF,
+    .b = {{{", ".join(f(x) for x in inner.b)}}}, .a = {{{", ".join(f(x) for x in inner.a)}}},
+    .zi = {{{", ".join(f(x) for x in inner.zi)}}},
+    .h = {f(inner.Ts / inner.substeps)}, .w_u = {f(inner.w_u)}, .w_d = {f(inner.w_d)},
+    .u_min = {f(U_MIN)}, .u_max = {f(U_MAX)}, .x0 = {{{f(x0[0])}, {f(x0[1])}}},
+    .after = NO_AFTER, .beta = NO_BETA, .n_beta = {len(pairs) // 2},
+    .cmd_scale = {_f64(cur.scale)}, .meas_scale = {_f64(meas.scale)},
+}};
+"""
+    return arrays + body
+
+
 def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
                 answer_timeout_s: float | None = None, setup=None) -> tuple[str, int]:
-    """(C source of TCU_CAL, cal_id) for `method` under `cfg` (fixed point);
+    """(C source of TCU_CAL, cal_id) for `method` under `cfg`: fixed point as
+    `--kernel q`, norm-optimal in float32 as `--kernel target`;
     answer_timeout_s: SPEC §8.3's 2 s unless given (tests of the PIL abort)."""
     from can_bridge import Codec, packer
     from ilc_core.fixed import fixedpoint as fp
@@ -126,11 +191,12 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     from clutch_ilc.learning.loop import MAX_CONSECUTIVE_DISCARDS
 
     if method not in FIRMWARE_LAWS:
-        raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)} (fixed point), not {method!r}")
-    setup = setup if setup is not None else build_method(cfg, method, kernel="q")
+        raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {method!r}")
+    setup = setup if setup is not None else build_method(cfg, method, kernel=FIRMWARE_KERNEL[method])
     law, obs = setup.law, setup.observer
     inner = law.law
     plead = method == "plead"
+    nopt = method == "norm-optimal"
     n = int(inner.y_ref0.shape[0]) if plead else int(inner.n)
     if n > N_MAX:
         raise ConfigError(f"[trial] {n} ticks: the firmware's buffers hold {N_MAX}")
@@ -145,6 +211,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     if plead:
         yr = quantize(inner.y_ref0, fp.Y_LEARN_Q)
         zr = np.zeros((2, n), np.int32)
+    elif nopt:
+        yr = zr = np.zeros(1, np.int32)     # its reference is the float32 one of TCU_CAL_NO
     else:
         yr = quantize(inner.y_ref[0], fp.Y_REF_Q[0])
         zr = np.vstack([quantize(inner.z_ref[j], fp.Z_REF_Q[j]) for j in range(2)])
@@ -157,6 +225,9 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     elif method == "proposed":
         Gm, Gsh = fp.quantize_gain_rows(inner._G)
         s0m = s0sh = s1m = s1sh = cap = q_s2 = 0
+    elif nopt:
+        Gm, Gsh = np.zeros((6, n), np.int32), np.zeros(6, int)
+        s0m = s0sh = s1m = s1sh = cap = q_s2 = 0
     else:
         Gm, Gsh = np.zeros((6, n), np.int32), np.zeros(6, int)
         s = inner.settings
@@ -165,7 +236,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
         s0sh, s1sh = s0q + fp.ERROR_Q[0] - 16, s1q + fp.ERROR_Q[1] - 16
         q_s2 = min(block_exponent(s.s2_cap), 54)
         cap = int(quantize(s.s2_cap, q_s2))
-    coef = fp.qfilter_coefficients(inner.settings.cutoff_hz if plead else inner.cutoff_hz, inner.Ts)
+    coef = np.zeros(5, np.int32) if nopt else \
+        fp.qfilter_coefficients(inner.settings.cutoff_hz if plead else inner.cutoff_hz, inner.Ts)
     deriv = fp.deriv_constants(inner.Ts)
     upd = law.update_cutoff_hz > 0
     coef_u = fp.qfilter_coefficients(law.update_cutoff_hz, law.Ts) if upd else np.zeros(5, np.int32)
@@ -183,6 +255,8 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
         _arr("int32_t", "K_MANT", q.mant), _arr("int32_t", "K_EXPO", q.expo),
         _arr("int32_t", "U0", u0_q), _arr("uint16_t", "U0_RAW", u0_raw),
         _arr("int32_t", "Y_REF", yr), _arr("int32_t", "Z_REF", zr), _arr("int32_t", "G", Gm)])
+    if nopt:
+        arrays += _norm_optimal_block(cfg, setup, n)
     ints = lambda v: ", ".join(str(int(x)) for x in v)  # noqa: E731
     body = f"""
 const tcu_cal_t TCU_CAL = {{
@@ -202,11 +276,12 @@ const tcu_cal_t TCU_CAL = {{
     .s0 = {s0m}, .s1 = {s1m}, .s2_cap = {cap}, .s0_sh = {s0sh}, .s1_sh = {s1sh}, .q_s2 = {q_s2},
     .L = {Lm}, .L_sh = {L_sh}, .lead = {lead},
     .update_filter = {int(upd)}, .coef_update = {{{ints(coef_u)}}},
+    .no = {"&TCU_CAL_NO" if nopt else "NULL"},
 }};
 """
     head = (f"/* Calibration image of the TCU firmware: method {method}, generated by\n"
             f" * clutch_ilc.tcu.firmware.calibration from the run's configuration: do not edit. */\n"
-            "#include <stdint.h>\n#include \"tcu_cal.h\"\n\n")
+            "#include <stddef.h>\n#include <stdint.h>\n#include \"tcu_cal.h\"\n\n")
     digest = int(hashlib.sha256((arrays + body).encode()).hexdigest()[:8], 16)
     return head + f"#define CAL_ID (0x{digest:08X}u)\n" + arrays + body, digest
 
@@ -237,18 +312,25 @@ def _check_tools(kind: str) -> None:
                             + ("install gcc" if kind == "sil" else INSTALL_HINT))
 
 
-def build_sil(cal_source: Path, *, extra_flags=()) -> Path:
-    """The host executable (tcu_firmware/platform/host) with this calibration."""
+def law_flag(method: str) -> str:
+    """The build's law choice: one image per law (tcu_cal.h's TCU_LAW)."""
+    if method not in FIRMWARE_LAWS:
+        raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {method!r}")
+    return f"-DTCU_LAW={FIRMWARE_LAWS[method]}"
+
+
+def build_sil(cal_source: Path, method: str, *, extra_flags=()) -> Path:
+    """The host executable (tcu_firmware/platform/host) of `method` with this calibration."""
     _check_tools("sil")
     srcs = APP_SOURCES + [HOST / "main_host.c", Path(cal_source)]
-    return bt.build("tcu_sil", "gcc", srcs, INCLUDES, bt.WARN + ("-O2",) + tuple(extra_flags))
+    return bt.build("tcu_sil", "gcc", srcs, INCLUDES, bt.WARN + ("-O2", law_flag(method)) + tuple(extra_flags))
 
 
-def build_pil(cal_source: Path, opt: str = "-Os") -> Path:
-    """The Cortex-M4F ELF (tcu_firmware/platform/mps2_an386) with this calibration."""
+def build_pil(cal_source: Path, method: str, opt: str = "-Os") -> Path:
+    """The Cortex-M4F ELF (tcu_firmware/platform/mps2_an386) of `method` with this calibration."""
     _check_tools("pil")
     srcs = APP_SOURCES + [MPS2 / "main_mps2.c", Path(cal_source)]
-    return bt.arm_elf("tcu_pil.elf", srcs, INCLUDES + [MPS2, MPS2 / "include"], opt)
+    return bt.arm_elf("tcu_pil.elf", srcs, INCLUDES + [MPS2, MPS2 / "include"], opt, defines=(law_flag(method),))
 
 
 def build_e2e_library() -> Path:

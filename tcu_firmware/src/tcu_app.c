@@ -8,39 +8,49 @@
 #include "tcu_hal.h"
 
 /* ---- static buffers of one trial (no heap: SPEC section 10) ---------------------- */
-static int32_t u_q[TCU_N_MAX];          /* the input being played, Q16 mA */
-static int32_t y_q20[TCU_N_MAX];        /* measured torque, Q20 N m (the law's format) */
+static int32_t u_q[TCU_N_MAX];          /* the input as the observer takes it, Q16 mA */
+static uint16_t u_raw[TCU_N_MAX];       /* ... and as ClutchCmd_Current carries it (0.1 mA), once per trial */
+static int32_t y_buf[TCU_N_MAX];        /* measured torque: Q20 N m (the fixed-point laws), raw (norm-optimal) */
 static int32_t x_hat[2 * TCU_N_MAX];    /* a-priori estimate at each tick, Q39 m */
+static tcu_nvm_t nvm_image;
+
+/* ---- the learning law this image ships (TCU_LAW, tcu_cal.h) ------------------------ */
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+static float u_f[TCU_N_MAX];            /* the learned input, float32 mA: the law's state */
+static struct {
+    float y[TCU_N_MAX], x[2 * TCU_N_MAX], beta[TCU_N_MAX], ext[TCU_N_MAX + 2 * F32_PAD];
+    float work[F32_NO_WORK_PER_TICK * TCU_N_MAX], du[TCU_N_MAX], out[TCU_N_MAX];
+} no;
+#define LAW_STATE u_f
+#else
 static int32_t work[TCU_N_MAX + 2 * Q_PAD];
 static int32_t sig[6 * TCU_N_MAX];
 static int32_t u_next[TCU_N_MAX];
-static tcu_nvm_t nvm_image;
+#define LAW_STATE u_q
+#endif
 
-const int32_t *tcu_app_input(void) { return u_q; }
+const void *tcu_app_input(void) { return LAW_STATE; }
 
-/* ---- the learning laws the firmware ships: one entry per law --------------------- */
-typedef void (*law_update_fn)(const tcu_cal_t *c, int32_t *out);
-
-static void law_proposed(const tcu_cal_t *c, int32_t *out)
+#if TCU_LAW == TCU_LAW_PROPOSED
+static void law_update(const tcu_cal_t *c, int32_t *out)
 {
-    q_proposed(&c->model, c->n_ticks, u_q, y_q20, x_hat, c->y_ref, c->z_ref, c->G, c->G_sh, c->coef,
+    q_proposed(&c->model, c->n_ticks, u_q, y_buf, x_hat, c->y_ref, c->z_ref, c->G, c->G_sh, c->coef,
                &c->deriv, c->u_min, c->u_max, work, sig, out);
 }
-
-static void law_conventional(const tcu_cal_t *c, int32_t *out)
+#elif TCU_LAW == TCU_LAW_CONVENTIONAL
+static void law_update(const tcu_cal_t *c, int32_t *out)
 {
-    q_conventional(&c->model, c->n_ticks, u_q, y_q20, x_hat, c->y_ref, c->s0, c->s0_sh, c->s1, c->s1_sh,
+    q_conventional(&c->model, c->n_ticks, u_q, y_buf, x_hat, c->y_ref, c->s0, c->s0_sh, c->s1, c->s1_sh,
                    c->s2_cap, c->q_s2, c->coef, &c->deriv, c->u_min, c->u_max, work, sig, out);
 }
-
-static void law_plead(const tcu_cal_t *c, int32_t *out)
+#elif TCU_LAW == TCU_LAW_PLEAD
+static void law_update(const tcu_cal_t *c, int32_t *out)
 {
-    q_plead(c->n_ticks, u_q, y_q20, c->y_ref, c->L, c->L_sh, c->lead, c->coef, c->u_min, c->u_max, work, sig, out);
+    q_plead(c->n_ticks, u_q, y_buf, c->y_ref, c->L, c->L_sh, c->lead, c->coef, c->u_min, c->u_max, work, sig, out);
 }
-
-/* one entry per law, in the order of enum tcu_law_id and clutch_ilc.tcu.firmware.FIRMWARE_LAWS;
- * norm-optimal in float32 (f32_norm_optimal_update) is one more entry plus its calibration fields */
-static const law_update_fn LAWS[] = {law_proposed, law_conventional, law_plead};
+#elif TCU_LAW != TCU_LAW_NORM_OPTIMAL
+#error "TCU_LAW: one of TCU_LAW_PROPOSED, TCU_LAW_CONVENTIONAL, TCU_LAW_PLEAD, TCU_LAW_NORM_OPTIMAL"
+#endif
 
 static uint32_t crc32(const void *p, size_t n)
 {
@@ -83,13 +93,12 @@ static void send_ctrl(tcu_app_t *app, uint8_t request, uint16_t trial, uint16_t 
 
 static void send_cmd(tcu_app_t *app)
 {
-    const tcu_cal_t *c = app->cal;
     struct clutch_tcu_clutch_cmd_t m;
     uint8_t d[8];
     m.clutch_cmd_crc = 0;
     m.clutch_cmd_counter = app->tx_counter[1];
     /* trial 1 plays the calibrated u_0 as the host encodes it; later trials the learned Q16 input */
-    m.clutch_cmd_current = app->trial == 1 ? c->u0_raw[app->k] : tcu_current_raw(u_q[app->k]);
+    m.clutch_cmd_current = u_raw[app->k];
     m.clutch_cmd_tick = (uint8_t)(app->k & 63u);
     app->tx_counter[1] = (uint8_t)((app->tx_counter[1] + 1u) & 15u);
     clutch_tcu_clutch_cmd_pack(d, &m, sizeof d);
@@ -124,10 +133,33 @@ static void nvm_store(tcu_app_t *app)
     nvm_image.seq = ++app->nvm_seq;
     nvm_image.next_trial = app->trial;
     nvm_image.n = app->cal->n_ticks;
-    memcpy(nvm_image.u, u_q, sizeof(int32_t) * app->cal->n_ticks);
+    memcpy(nvm_image.u, LAW_STATE, sizeof(int32_t) * app->cal->n_ticks);
     nvm_image.crc = crc32(&nvm_image, offsetof(tcu_nvm_t, crc));
     /* A/B slots by sequence: a write cut short leaves the other slot intact */
     (void)nvm_write(nvm_image.seq & 1u, &nvm_image, sizeof nvm_image);
+}
+
+/* The trial's input as the observer takes it and as the commands carry it, from
+ * the law's state: once per trial, not per tick.  Trial 1 plays the calibrated
+ * u_0 as the host encodes and quantises it. */
+static void prepare_input(tcu_app_t *app)
+{
+    const tcu_cal_t *c = app->cal;
+    unsigned k;
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+    for (k = 0; k < c->n_ticks; k++) {
+        if (app->trial == 1) {
+            u_f[k] = c->no->u0[k];
+            u_q[k] = c->u0[k];
+            u_raw[k] = c->u0_raw[k];
+        } else {
+            u_q[k] = tcu_q16_f32(u_f[k]);
+            u_raw[k] = tcu_current_raw_f32(u_f[k], c->no->cmd_scale);
+        }
+    }
+#else
+    for (k = 0; k < c->n_ticks; k++) u_raw[k] = app->trial == 1 ? c->u0_raw[k] : tcu_current_raw(u_q[k]);
+#endif
 }
 
 /* ---- the state machine ------------------------------------------------------------ */
@@ -139,15 +171,20 @@ void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal)
     e2e_sup_init(&app->sup_status, 15, 0);
     e2e_sup_init(&app->sup_bench, 15, 0);
     app->state = TCU_WAIT_ECU;
+    if (cal->law != TCU_LAW || (TCU_LAW == TCU_LAW_NORM_OPTIMAL && cal->no == NULL)) {
+        app->state = TCU_STOPPED;   /* a calibration of another law than this image ships */
+        return;
+    }
     if (nvm_load(app) >= 0) {
         app->trial = nvm_image.next_trial;
         app->nvm_seq = nvm_image.seq;
-        memcpy(u_q, nvm_image.u, sizeof(int32_t) * cal->n_ticks);
+        memcpy(LAW_STATE, nvm_image.u, sizeof(int32_t) * cal->n_ticks);
         app->stats.resumed_at = app->trial;
     } else {
         app->trial = 1;
         memcpy(u_q, cal->u0, sizeof(int32_t) * cal->n_ticks);
     }
+    prepare_input(app);
     if (app->trial > cal->iterations) app->state = TCU_FINISHED;
 }
 
@@ -183,11 +220,35 @@ static void discard(tcu_app_t *app, int why, uint64_t now)
     start_trial(app, now);      /* the same trial, the same input */
 }
 
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+/* The host's NormOptimalLaw._update_f32 on what this trial recorded: y the codec's
+ * float64 torque rounded to float32, x_hat the Q39 estimate (tick 0: float32(x_hat0),
+ * as the host records it), beta_i(t_k) formed in float64 and rounded. */
+static void learn(tcu_app_t *app)
+{
+    const tcu_cal_t *c = app->cal;
+    const tcu_cal_no_t *p = c->no;
+    const double *fr = p->beta + 2 * ((app->trial <= p->n_beta ? app->trial : p->n_beta) - 1);
+    const double fill = fr[0], ramp = fr[1];
+    const float q39 = 1.818989403545856475830078125e-12f;   /* 2^-39, exact */
+    unsigned k;
+    for (k = 0; k < c->n_ticks; k++) {
+        no.y[k] = tcu_torque_f32(y_buf[k], p->meas_scale);
+        no.x[2 * k] = k == 0 ? p->x0[0] : (float)x_hat[2 * k] * q39;
+        no.x[2 * k + 1] = k == 0 ? p->x0[1] : (float)x_hat[2 * k + 1] * q39;
+        no.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
+    }
+    f32_norm_optimal_update(&p->model, c->n_ticks, u_f, no.y, no.x, p->y_ref, p->b, p->a, p->zi, p->h,
+                            c->substeps, p->w_u, p->w_d, no.beta, p->u_min, p->u_max, no.ext, no.work, no.du,
+                            no.out);
+    memcpy(u_f, no.out, sizeof(float) * c->n_ticks);
+}
+#else
 static void learn(tcu_app_t *app)
 {
     const tcu_cal_t *c = app->cal;
     int32_t i;
-    LAWS[c->law](c, u_next);
+    law_update(c, u_next);
     if (c->update_filter) {
         q_filtfilt(u_next, c->n_ticks, c->coef_update, work, u_next);
         for (i = 0; i < c->n_ticks; i++)
@@ -195,6 +256,7 @@ static void learn(tcu_app_t *app)
     }
     memcpy(u_q, u_next, sizeof(int32_t) * c->n_ticks);
 }
+#endif
 
 static void trial_done(tcu_app_t *app, uint64_t now)
 {
@@ -203,6 +265,7 @@ static void trial_done(tcu_app_t *app, uint64_t now)
     if (app->trial < app->cal->iterations) learn(app);
     app->trial++;
     nvm_store(app);
+    prepare_input(app);
     if (app->trial > app->cal->iterations)
         app->state = TCU_FINISHED;
     else
@@ -216,7 +279,11 @@ static void tick_answered(tcu_app_t *app, uint64_t now, int32_t y_raw)
     hal_probe_tick(1);
     x_hat[2 * k] = app->obs.x1;
     x_hat[2 * k + 1] = app->obs.x2;
-    y_q20[k] = tcu_torque_q(y_raw, 20);
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+    y_buf[k] = y_raw;
+#else
+    y_buf[k] = tcu_torque_q(y_raw, 20);
+#endif
     q_observer_step(&c->model, &c->gain, &app->obs, u_q[k], tcu_torque_q(y_raw, 16));
     app->stats.ticks++;
     if (k + 1u < c->n_ticks) {

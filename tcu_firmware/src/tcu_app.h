@@ -77,8 +77,16 @@ uint16_t tcu_current_raw(int32_t u_q16);
 /** ClutchMeas_Torque raw (0.05 N m) -> Q(q) N m, round half up, as the host quantises it (q = 16, 20). */
 int32_t tcu_torque_q(int32_t raw, int q);
 
-/** The learned input of the next trial (Q16 mA), owned by the application. */
-const int32_t *tcu_app_input(void);
+/** float32 mA -> ClutchCmd_Current raw as the host's codec encodes float(u) (scale: the DBC's 0.1). */
+uint16_t tcu_current_raw_f32(float u, double scale);
+/** float32 mA -> Q16 mA as the host's quantiser rounds float(u) (the observer's input). */
+int32_t tcu_q16_f32(float u);
+/** ClutchMeas_Torque raw -> float32 N m: the codec's float64 raw * scale, then rounded to float32. */
+float tcu_torque_f32(int32_t raw, double scale);
+
+/** The learned input of the next trial, owned by the application: Q16 mA, or for
+ *  norm-optimal (float32) the float32 bits. */
+const void *tcu_app_input(void);
 
 /** Profiling hook of the platform around the per-tick work (observer step and
  *  next command): phase 1 before, 0 after; empty on a production build. */

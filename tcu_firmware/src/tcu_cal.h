@@ -10,14 +10,41 @@
 
 #include <stdint.h>
 
+#include "f32_norm_optimal.h"
 #include "q_kernels.h"
 
 #ifndef TCU_N_MAX
 #define TCU_N_MAX 400       /* ticks per trial the static buffers hold */
 #endif
 
-/** Learning laws the firmware ships (index into tcu_app.c's LAWS table). */
-enum tcu_law_id { TCU_LAW_PROPOSED = 0, TCU_LAW_CONVENTIONAL = 1, TCU_LAW_PLEAD = 2 };
+/** Learning laws the firmware ships, one per image: the build chooses it with
+ *  -DTCU_LAW=<id> (clutch_ilc.tcu.firmware.FIRMWARE_LAWS), and a calibration of
+ *  another law is refused at start (state "stopped").  A TCU ships one law; one
+ *  image per law keeps every image within SPEC section 10's 64 KiB of flash. */
+#define TCU_LAW_PROPOSED 0
+#define TCU_LAW_CONVENTIONAL 1
+#define TCU_LAW_PLEAD 2
+#define TCU_LAW_NORM_OPTIMAL 3      /* float32: ilc_core/csrc/f32_norm_optimal.c */
+#ifndef TCU_LAW
+#define TCU_LAW TCU_LAW_PROPOSED
+#endif
+
+/** The norm-optimal law's calibration (float32, as `--kernel target` runs it on the
+ *  host: ilc_core.laws.norm_optimal.NormOptimalLaw._update_f32).  The step
+ *  beta_i(t_k) = fill_i + (ramp_i - fill_i) w_k is formed in float64 exactly as
+ *  the host forms it (on the M4F by libgcc's IEEE soft double), then rounded. */
+typedef struct tcu_cal_no {
+    F32Model model;             /* the linearisation's x1 tables and constants (f32_tables) */
+    const float *u0;            /* (N,) float32(u_0): the law's u of trial 1 */
+    const float *y_ref;         /* (N,) float32(y_d) */
+    float b[3], a[3], zi[2];    /* the error Q-filter, float32 */
+    float h, w_u, w_d, u_min, u_max;
+    float x0[2];                /* float32(x_hat0): the estimate of tick 0 as the host records it */
+    const double *after;        /* (N,) w_k: the ramp's share of the step (PhasedSchedule.after) */
+    const double *beta;         /* (2 n_beta,) (fill_i, ramp_i) of the update after trial i = 1..n_beta */
+    uint16_t n_beta;
+    double cmd_scale, meas_scale; /* ClutchCmd_Current, ClutchMeas_Torque: physical per raw (the DBC's) */
+} tcu_cal_no_t;
 
 typedef struct tcu_cal {
     uint32_t cal_id;            /* digest of this image: a stored input of another one is not resumed */
@@ -52,6 +79,7 @@ typedef struct tcu_cal {
     int32_t lead;
     uint8_t update_filter;      /* 1: zero-phase Q-filter on the update (coef_update) */
     int32_t coef_update[5];
+    const tcu_cal_no_t *no;     /* norm-optimal (float32); NULL for the other laws */
 } tcu_cal_t;
 
 extern const tcu_cal_t TCU_CAL;

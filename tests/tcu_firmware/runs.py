@@ -32,16 +32,19 @@ _SETUPS: dict = {}
 
 
 def setup_of(cfg, method):
-    """build_method(kernel q), once per configuration and method (the observer design is the slow part)."""
+    """build_method with the firmware's arithmetic (kernel q; norm-optimal: target), once per
+    configuration and method (the observer design is the slow part)."""
     key = (id(cfg), method)
     if key not in _SETUPS:
-        _SETUPS[key] = (cfg, build_method(cfg, method, kernel="q"))
+        _SETUPS[key] = (cfg, build_method(cfg, method, kernel=fw.FIRMWARE_KERNEL[method]))
     return _SETUPS[key][1]
 
 
 def host_q(cfg, method="proposed"):
-    """(applied currents (N, ticks), max errors, rmse) of the Python TCU with kernel q."""
-    setup = build_method(cfg, method, kernel="q")   # its own: the loop resets the observer it steps
+    """(applied currents (N, ticks), max errors, rmse) of the Python TCU running the firmware's
+    arithmetic: kernel q (norm-optimal: kernel target, its float32 update)."""
+    # its own setup: the loop resets the observer it steps
+    setup = build_method(cfg, method, kernel=fw.FIRMWARE_KERNEL[method])
     clock = MonotonicClock()
     a = can.Bus(interface="virtual", channel="fw-host-q")
     b = can.Bus(interface="virtual", channel="fw-host-q")
@@ -64,7 +67,7 @@ def firmware(kind, cfg, nvm_dir, method="proposed", *, link=None, kill_at_trial=
     """(result, info, firmware report) of one firmware process."""
     setup = setup_of(cfg, method)
     cal = fw.write_calibration(cfg, method, answer_timeout_s=answer_timeout_s, setup=setup)
-    image = fw.build_sil(cal) if kind == "sil" else fw.build_pil(cal)
+    image = fw.build_sil(cal, method) if kind == "sil" else fw.build_pil(cal, method)
     proc = fw.FirmwareProcess(kind, image, nvm_dir, nvm_dir / "tcu.log", icount=kind == "pil")
     clock = MonotonicClock()
     proc.start(open_slcan)
