@@ -101,12 +101,14 @@ def build(name: str, compiler: str, sources, include_dirs, flags, link_flags=(),
 
 
 def arm_elf(name: str, sources, include_dirs, opt: str = "-O2", *, headers=(), stack_usage=False,
-            defines=()) -> Path:
-    """A Cortex-M4F ELF with the board support of target/mps2_an386 (defines: -D flags)."""
+            defines=(), stack_bytes: int | None = None) -> Path:
+    """A Cortex-M4F ELF with the board support of target/mps2_an386 (defines: -D flags;
+    stack_bytes: the stack reserved, link.ld's 16 KiB unless given)."""
     flags = ARM_FLAGS + (opt,) + tuple(defines) + (("-fstack-usage",) if stack_usage else ())
     srcs = list(sources) + [BOARD / s for s in BOARD_SOURCES]
+    stack = (f"-Wl,--defsym=STACK_SIZE={int(stack_bytes)}",) if stack_bytes else ()
     return build(name, "arm-none-eabi-gcc", srcs, [*include_dirs, BOARD], flags,
-                 ("-T", str(BOARD / "link.ld"), *ARM_LINK), headers=headers)
+                 ("-T", str(BOARD / "link.ld"), *ARM_LINK, *stack), headers=headers)
 
 
 def qemu_command(elf: Path, *extra) -> list[str]:

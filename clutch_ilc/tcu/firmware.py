@@ -57,11 +57,16 @@ FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2, "norm-optimal": 3
 #: the host kernel choice whose arithmetic each law's firmware runs (`learn --kernel ...`)
 FIRMWARE_KERNEL = {"proposed": "q", "conventional": "q", "plead": "q", "norm-optimal": "target"}
 
-APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c", GENERATED / "clutch.c"] + \
+APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c",
+               SRC / "f32_pack.c", GENERATED / "clutch.c"] + \
     [bt.CSRC / s for s in bt.FIXED_SOURCES + bt.FLOAT_SOURCES]
 INCLUDES = [SRC, GENERATED, bt.CSRC]
 INSTALL_HINT = bt.INSTALL_HINT
 N_MAX = 400
+#: the stack the PIL image reserves: SPEC §10's budget (its deepest use is in the firmware's report)
+STACK_BYTES = 4096
+#: nodes of each float32 table the norm-optimal firmware unpacks into RAM (TCU_F32_NODES)
+F32_NODES_MAX = 1024
 
 
 class FirmwareError(ClutchIlcError, RuntimeError):
@@ -125,6 +130,33 @@ def _f64(x) -> str:
     return float(x).hex()
 
 
+def pack_f32_table(table) -> bytes:
+    """Lossless packing of a float32 table (tcu_firmware/src/f32_pack.h): per node the
+    residual of its bit pattern against the float32 extrapolation (3 t1 - 3 t2) + t3."""
+    f = np.float32
+    t = np.ascontiguousarray(table, dtype=f)
+    bits = t.view(np.int32)
+    out = bytearray()
+    for j in range(t.shape[0]):
+        if j >= 3:
+            pred = np.array([f(f(f(3.0) * t[j - 1]) - f(f(3.0) * t[j - 2])) + t[j - 3]], f)
+            r = int(bits[j]) - int(pred.view(np.int32)[0])
+            if -64 <= r <= 63:
+                out.append(r & 0x7F)
+                continue
+            if -8192 <= r <= 8191:
+                v = r & 0x3FFF
+                out += bytes((0x80 | v >> 8, v & 0xFF))
+                continue
+            if -(1 << 20) <= r < (1 << 20):
+                v = r & 0x1FFFFF
+                out += bytes((0xC0 | v >> 16, v >> 8 & 0xFF, v & 0xFF))
+                continue
+        out.append(0xE0)
+        out += (int(bits[j]) & 0xFFFFFFFF).to_bytes(4, "big")
+    return bytes(out)
+
+
 def _norm_optimal_block(cfg, setup, n: int) -> str:
     """The float32 calibration of norm-optimal (tcu_cal_no_t): what
     NormOptimalLaw._update_f32 hands the kernel, rounded as it rounds it."""
@@ -158,13 +190,18 @@ def _norm_optimal_block(cfg, setup, n: int) -> str:
     f = lambda x: _f32(x)  # noqa: E731
     x0 = np.asarray(setup.observer.x_hat0, float)
     from ilc_core.laws.ilc import U_MAX, U_MIN
-    arrays = "".join([farr("NO_F0", t["F0"]), farr("NO_DF0", t["dF0"]), farr("NO_C", t["c"]),
-                      farr("NO_DC", t["dc"]), farr("NO_DH", t["dh"]), farr("NO_U0", setup.u0),
+    nodes = int(t["F0"].shape[0])
+    if nodes > F32_NODES_MAX:
+        raise ConfigError(f"the norm-optimal tables have {nodes} nodes: the firmware holds {F32_NODES_MAX}")
+    # the five tables packed (lossless; unpacked into RAM at start: f32_pack.h), in tcu_cal_no_t's order
+    packed = b"".join(pack_f32_table(t[name]) for name in ("F0", "dF0", "c", "dc", "dh"))
+    arrays = "".join([_arr("uint8_t", "NO_PACKED", np.frombuffer(packed, np.uint8)), farr("NO_U0", setup.u0),
                       farr("NO_YREF", inner.y_ref0), darr("NO_AFTER", after), darr("NO_BETA", pairs)])
     body = f"""
 static const tcu_cal_no_t TCU_CAL_NO = {{
-    .model = {{NO_F0, NO_DF0, NO_C, NO_DC, NO_DH, {t["F0"].shape[0]}, {f(k["inv_step"])}, {f(k["k2"])},
+    .model = {{NULL, NULL, NULL, NULL, NULL, {nodes}, {f(k["inv_step"])}, {f(k["k2"])},
               {f(k["inv_A_p"])}, {f(k["P_s"])}, {f(k["P_t"])}, {f(k["A_s_cs"])}, {f(k["k_s_cs"])}, {f(k["g"])}}},
+    .tables = NO_PACKED, .tables_len = {len(packed)},
     .u0 = NO_U0, .y_ref = NO_YREF,
     .b = {{{", ".join(f(x) for x in inner.b)}}}, .a = {{{", ".join(f(x) for x in inner.a)}}},
     .zi = {{{", ".join(f(x) for x in inner.zi)}}},
@@ -248,8 +285,10 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
 
     if method != "proposed":   # only q_proposed reads the gains and z_ref: no flash for them
         Gm, zr = np.zeros(1, np.int32), np.zeros(1, np.int32)
+    # h' (DH) only for the laws that linearise with it (q_lg_lf_h); the observer never reads it
+    dh = t.dh if method in ("proposed", "conventional") else np.zeros(1, np.int32)
     arrays = "".join([
-        _arr("int32_t", "H", t.h), _arr("int32_t", "DH", t.dh), _arr("int32_t", "PF", t.P_f),
+        _arr("int32_t", "H", t.h), _arr("int32_t", "DH", dh), _arr("int32_t", "PF", t.P_f),
         _arr("int32_t", "TSD_S", t.T_sd[0]), _arr("int32_t", "TSD_E", t.T_sd[1]),
         _arr("int32_t", "TG_S", t.T_g[0]), _arr("int32_t", "TG_E", t.T_g[1]),
         _arr("int32_t", "K_MANT", q.mant), _arr("int32_t", "K_EXPO", q.expo),
@@ -330,14 +369,16 @@ def build_pil(cal_source: Path, method: str, opt: str = "-Os") -> Path:
     """The Cortex-M4F ELF (tcu_firmware/platform/mps2_an386) of `method` with this calibration."""
     _check_tools("pil")
     srcs = APP_SOURCES + [MPS2 / "main_mps2.c", Path(cal_source)]
-    return bt.arm_elf("tcu_pil.elf", srcs, INCLUDES + [MPS2, MPS2 / "include"], opt, defines=(law_flag(method),))
+    return bt.arm_elf("tcu_pil.elf", srcs, INCLUDES + [MPS2, MPS2 / "include"], opt, defines=(law_flag(method),),
+                      stack_bytes=STACK_BYTES)
 
 
 def build_e2e_library() -> Path:
     """A host shared library of the firmware's E2E, supervision, SLCAN and conversions
     (for the comparisons with can_bridge in tests/tcu_firmware)."""
     _check_tools("sil")
-    srcs = [SRC / "e2e.c", SRC / "slcan.c", SRC / "convert.c", GENERATED / "clutch.c", FIRMWARE / "tests" / "e2e_probe.c"]
+    srcs = [SRC / "e2e.c", SRC / "slcan.c", SRC / "convert.c", SRC / "f32_pack.c", GENERATED / "clutch.c",
+            FIRMWARE / "tests" / "e2e_probe.c"]
     return bt.build("libtcu_e2e.so", "gcc", srcs, INCLUDES, bt.WARN + ("-O2", "-fPIC", "-shared"))
 
 

@@ -10,22 +10,36 @@
 /* ---- static buffers of one trial (no heap: SPEC section 10) ---------------------- */
 static int32_t u_q[TCU_N_MAX];          /* the input as the observer takes it, Q16 mA */
 static uint16_t u_raw[TCU_N_MAX];       /* ... and as ClutchCmd_Current carries it (0.1 mA), once per trial */
-static int32_t y_buf[TCU_N_MAX];        /* measured torque: Q20 N m (the fixed-point laws), raw (norm-optimal) */
-static int32_t x_hat[2 * TCU_N_MAX];    /* a-priori estimate at each tick, Q39 m */
-static tcu_nvm_t nvm_image;
+/* measured torque: Q20 N m (the fixed-point laws) or raw (norm-optimal, which turns it into float32 in place) */
+static union { int32_t q[TCU_N_MAX]; float f[TCU_N_MAX]; } y_mem;
+/* a-priori estimate at each tick, Q39 m (norm-optimal turns it into float32 in place) */
+static union { int32_t q[2 * TCU_N_MAX]; float f[2 * TCU_N_MAX]; } x_mem;
+#define y_buf (y_mem.q)
+#define x_hat (x_mem.q)
 
 /* ---- the learning law this image ships (TCU_LAW, tcu_cal.h) ------------------------ */
 #if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#include "f32_pack.h"
 static float u_f[TCU_N_MAX];            /* the learned input, float32 mA: the law's state */
-static struct {
-    float y[TCU_N_MAX], x[2 * TCU_N_MAX], beta[TCU_N_MAX], ext[TCU_N_MAX + 2 * F32_PAD];
-    float work[F32_NO_WORK_PER_TICK * TCU_N_MAX], du[TCU_N_MAX], out[TCU_N_MAX];
-} no;
+static float no_tables[5][TCU_F32_NODES];   /* F0, dF0, c, dc, dh, unpacked at start */
+static F32Model no_model;               /* the calibration's constants with the RAM tables */
+/* the update's scratch; the NVM images share it (used only at start and after an update) */
+static union {
+    struct {
+        float beta[TCU_N_MAX], ext[TCU_N_MAX + 2 * F32_PAD], work[F32_NO_WORK_PER_TICK * TCU_N_MAX], du[TCU_N_MAX];
+    } u;
+    struct {
+        tcu_nvm_t slot, image;
+    } nvm;
+} scratch;
+#define nvm_image (scratch.nvm.image)
+#define nvm_slot (scratch.nvm.slot)
 #define LAW_STATE u_f
 #else
 static int32_t work[TCU_N_MAX + 2 * Q_PAD];
 static int32_t sig[6 * TCU_N_MAX];
 static int32_t u_next[TCU_N_MAX];
+static tcu_nvm_t nvm_image, nvm_slot;
 #define LAW_STATE u_q
 #endif
 
@@ -108,17 +122,16 @@ static void send_cmd(tcu_app_t *app)
 /* ---- the stored input ------------------------------------------------------------ */
 static int nvm_load(tcu_app_t *app)
 {
-    static tcu_nvm_t slot;
     const size_t body = offsetof(tcu_nvm_t, crc);
     unsigned s;
     int best = -1;
     for (s = 0; s < 2; s++) {
-        if (nvm_read(s, &slot, sizeof slot) != 0) continue;
-        if (slot.magic != TCU_NVM_MAGIC || slot.version != TCU_NVM_VERSION || slot.cal_id != app->cal->cal_id
-            || slot.n != app->cal->n_ticks || slot.crc != crc32(&slot, body))
+        if (nvm_read(s, &nvm_slot, sizeof nvm_slot) != 0) continue;
+        if (nvm_slot.magic != TCU_NVM_MAGIC || nvm_slot.version != TCU_NVM_VERSION || nvm_slot.cal_id != app->cal->cal_id
+            || nvm_slot.n != app->cal->n_ticks || nvm_slot.crc != crc32(&nvm_slot, body))
             continue;
-        if (best < 0 || slot.seq > nvm_image.seq) {
-            memcpy(&nvm_image, &slot, sizeof slot);
+        if (best < 0 || nvm_slot.seq > nvm_image.seq) {
+            memcpy(&nvm_image, &nvm_slot, sizeof nvm_slot);
             best = (int)s;
         }
     }
@@ -162,6 +175,29 @@ static void prepare_input(tcu_app_t *app)
 #endif
 }
 
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+/* The five float32 tables from their packed flash image into RAM (lossless); -1 if malformed. */
+static int unpack_tables(const tcu_cal_no_t *p)
+{
+    size_t off = 0, used;
+    int t;
+    if (p->model.n < 2 || p->model.n > TCU_F32_NODES) return -1;
+    for (t = 0; t < 5; t++) {
+        used = tcu_unpack_f32(p->tables + off, p->tables_len - off, no_tables[t], (size_t)p->model.n);
+        if (used == 0) return -1;
+        off += used;
+    }
+    if (off != p->tables_len) return -1;
+    no_model = p->model;
+    no_model.F0 = no_tables[0];
+    no_model.dF0 = no_tables[1];
+    no_model.c = no_tables[2];
+    no_model.dc = no_tables[3];
+    no_model.dh = no_tables[4];
+    return 0;
+}
+#endif
+
 /* ---- the state machine ------------------------------------------------------------ */
 void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal)
 {
@@ -171,10 +207,16 @@ void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal)
     e2e_sup_init(&app->sup_status, 15, 0);
     e2e_sup_init(&app->sup_bench, 15, 0);
     app->state = TCU_WAIT_ECU;
-    if (cal->law != TCU_LAW || (TCU_LAW == TCU_LAW_NORM_OPTIMAL && cal->no == NULL)) {
+    if (cal->law != TCU_LAW) {
         app->state = TCU_STOPPED;   /* a calibration of another law than this image ships */
         return;
     }
+#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+    if (cal->no == NULL || unpack_tables(cal->no) != 0) {
+        app->state = TCU_STOPPED;
+        return;
+    }
+#endif
     if (nvm_load(app) >= 0) {
         app->trial = nvm_image.next_trial;
         app->nvm_seq = nvm_image.seq;
@@ -223,7 +265,9 @@ static void discard(tcu_app_t *app, int why, uint64_t now)
 #if TCU_LAW == TCU_LAW_NORM_OPTIMAL
 /* The host's NormOptimalLaw._update_f32 on what this trial recorded: y the codec's
  * float64 torque rounded to float32, x_hat the Q39 estimate (tick 0: float32(x_hat0),
- * as the host records it), beta_i(t_k) formed in float64 and rounded. */
+ * as the host records it), both turned into float32 in place; beta_i(t_k) formed in
+ * float64 and rounded.  The update's output goes where y was (the kernel reads
+ * y[k] before it writes out[k], and reads y no more after its first loop). */
 static void learn(tcu_app_t *app)
 {
     const tcu_cal_t *c = app->cal;
@@ -233,15 +277,16 @@ static void learn(tcu_app_t *app)
     const float q39 = 1.818989403545856475830078125e-12f;   /* 2^-39, exact */
     unsigned k;
     for (k = 0; k < c->n_ticks; k++) {
-        no.y[k] = tcu_torque_f32(y_buf[k], p->meas_scale);
-        no.x[2 * k] = k == 0 ? p->x0[0] : (float)x_hat[2 * k] * q39;
-        no.x[2 * k + 1] = k == 0 ? p->x0[1] : (float)x_hat[2 * k + 1] * q39;
-        no.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
+        int32_t raw = y_mem.q[k], x1 = x_mem.q[2 * k], x2 = x_mem.q[2 * k + 1];
+        y_mem.f[k] = tcu_torque_f32(raw, p->meas_scale);
+        x_mem.f[2 * k] = k == 0 ? p->x0[0] : (float)x1 * q39;
+        x_mem.f[2 * k + 1] = k == 0 ? p->x0[1] : (float)x2 * q39;
+        scratch.u.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
     }
-    f32_norm_optimal_update(&p->model, c->n_ticks, u_f, no.y, no.x, p->y_ref, p->b, p->a, p->zi, p->h,
-                            c->substeps, p->w_u, p->w_d, no.beta, p->u_min, p->u_max, no.ext, no.work, no.du,
-                            no.out);
-    memcpy(u_f, no.out, sizeof(float) * c->n_ticks);
+    f32_norm_optimal_update(&no_model, c->n_ticks, u_f, y_mem.f, x_mem.f, p->y_ref, p->b, p->a, p->zi, p->h,
+                            c->substeps, p->w_u, p->w_d, scratch.u.beta, p->u_min, p->u_max, scratch.u.ext,
+                            scratch.u.work, scratch.u.du, y_mem.f);
+    memcpy(u_f, y_mem.f, sizeof(float) * c->n_ticks);
 }
 #else
 static void learn(tcu_app_t *app)
@@ -262,7 +307,11 @@ static void trial_done(tcu_app_t *app, uint64_t now)
 {
     app->stats.trials_done++;
     app->discards_in_row = 0;
-    if (app->trial < app->cal->iterations) learn(app);
+    if (app->trial < app->cal->iterations) {
+        hal_probe_update(1);
+        learn(app);
+        hal_probe_update(0);
+    }
     app->trial++;
     nvm_store(app);
     prepare_input(app);

@@ -91,5 +91,7 @@ const void *tcu_app_input(void);
 /** Profiling hook of the platform around the per-tick work (observer step and
  *  next command): phase 1 before, 0 after; empty on a production build. */
 void hal_probe_tick(int phase);
+/** The same around each learning update (the law and what it converts). */
+void hal_probe_update(int phase);
 
 #endif

@@ -33,8 +33,15 @@
  *  host: ilc_core.laws.norm_optimal.NormOptimalLaw._update_f32).  The step
  *  beta_i(t_k) = fill_i + (ramp_i - fill_i) w_k is formed in float64 exactly as
  *  the host forms it (on the M4F by libgcc's IEEE soft double), then rounded. */
+#ifndef TCU_F32_NODES
+#define TCU_F32_NODES 1024      /* nodes of each float32 table the RAM holds */
+#endif
+
 typedef struct tcu_cal_no {
-    F32Model model;             /* the linearisation's x1 tables and constants (f32_tables) */
+    F32Model model;             /* the linearisation's constants (f32_tables); its table pointers are
+                                 * NULL here: the tables are packed (f32_pack.h), unpacked into RAM */
+    const uint8_t *tables;      /* F0, dF0, c, dc, dh packed, one after the other (model.n nodes each) */
+    uint32_t tables_len;
     const float *u0;            /* (N,) float32(u_0): the law's u of trial 1 */
     const float *y_ref;         /* (N,) float32(y_d) */
     float b[3], a[3], zi[2];    /* the error Q-filter, float32 */

@@ -80,6 +80,7 @@ int hal_can_poll(tcu_frame_t *f)
 }
 
 void hal_probe_tick(int phase) { (void)phase; }
+void hal_probe_update(int phase) { (void)phase; }
 
 static void slot_path(unsigned slot, char *out, size_t n, const char *suffix)
 {

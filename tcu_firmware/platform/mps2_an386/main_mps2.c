@@ -145,7 +145,18 @@ int nvm_write(unsigned slot, const void *buf, size_t n)
 }
 
 /* ---- profiling ------------------------------------------------------------------------ */
-static uint64_t probe_t0, probe_ticks, busy_ticks;
+static uint64_t probe_t0, probe_ticks, busy_ticks, update_t0, update_ticks, updates;
+
+void hal_probe_update(int phase)
+{
+    if (phase) {
+        update_t0 = now_ticks();
+    } else {
+        update_ticks += now_ticks() - update_t0;
+        updates++;
+    }
+}
+
 
 void hal_probe_tick(int phase)
 {
@@ -166,6 +177,9 @@ static size_t put_u64(char *o, size_t n, const char *key, uint64_t v)
     return n;
 }
 
+/* deepest stack use so far (target/mps2_an386/startup.c: the stack is painted at reset) */
+size_t stack_high_water(void);
+
 static void report(const tcu_app_t *app)
 {
     static char line[1024];
@@ -173,6 +187,9 @@ static void report(const tcu_app_t *app)
     /* timer ticks of 40 ns; x 40 = instructions under -icount shift=0 */
     n = put_u64(line, n, " tick_work_timer=", probe_ticks);
     n = put_u64(line, n, " busy_timer=", busy_ticks);
+    n = put_u64(line, n, " update_timer=", update_ticks);
+    n = put_u64(line, n, " updates=", updates);
+    n = put_u64(line, n, " stack_bytes=", stack_high_water());
     line[n++] = '\n';
     line[n] = 0;
     semihost_write0(line);
