@@ -35,6 +35,14 @@ def lib(host_cc):
     so.probe_slcan_format.argtypes = [ctypes.c_uint32, ctypes.c_uint8, ctypes.c_uint8, ctypes.c_char_p,
                                       ctypes.c_char_p]
     so.probe_slcan.argtypes = [ctypes.c_char_p, ctypes.c_uint] + [ctypes.c_void_p] * 4 + [ctypes.c_int]
+    so.tcu_unpack_f32.restype = ctypes.c_size_t
+    so.tcu_unpack_f32.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p, ctypes.c_size_t]
+    so.tcu_current_raw_f32.restype = ctypes.c_uint16
+    so.tcu_current_raw_f32.argtypes = [ctypes.c_float, ctypes.c_double]
+    so.tcu_q16_f32.restype = ctypes.c_int32
+    so.tcu_q16_f32.argtypes = [ctypes.c_float]
+    so.tcu_torque_f32.restype = ctypes.c_float
+    so.tcu_torque_f32.argtypes = [ctypes.c_int32, ctypes.c_double]
     return so
 
 
@@ -178,3 +186,53 @@ def test_slcan_lines_as_python_can_writes_and_reads_them(lib):
         assert got == 1 and ids[0] == fid and dl[0] == len(data) and bytes(buf[0, :len(data)]) == data
     bad = b"t1104zz\rt11\rt110900\r"
     assert lib.probe_slcan(bad, len(bad), ids.ctypes.data, fl.ctypes.data, dl.ctypes.data, buf.ctypes.data, 4) == 0
+
+
+def _unpack(lib, packed: bytes, n: int):
+    out = np.zeros(n, np.float32)
+    used = lib.tcu_unpack_f32(packed, len(packed), out.ctypes.data, n)
+    return used, out
+
+
+def test_float32_tables_pack_losslessly_and_malformed_streams_are_refused(lib):
+    """The norm-optimal firmware's tables: packed by the host, unpacked by the C, bit for bit
+    (the tables themselves, and values the residual code must escape: signs, zeros, the cap, inf)."""
+    from clutch_model.params import NOMINAL
+    from ilc_core.laws.norm_optimal import f32_table_values
+
+    rng = np.random.default_rng(5)
+    tables = list(f32_table_values(NOMINAL)["tables"].values())
+    tables += [np.float32(rng.standard_normal(300) * 10.0 ** rng.integers(-30, 30, 300)),
+               np.array([0.0, -0.0, 1e30, -1e30, np.inf, -np.inf, 1.0, 1.0, 1.0, 1.5, 3e-40], np.float32)]
+    for t in tables:
+        packed = fw.pack_f32_table(t)
+        used, out = _unpack(lib, packed, t.shape[0])
+        assert used == len(packed) and np.array_equal(out.view(np.int32), t.view(np.int32))
+    t = tables[0]
+    packed = fw.pack_f32_table(t)
+    assert len(packed) < 0.5 * t.nbytes                       # the point of it: flash
+    assert _unpack(lib, packed[:-1], t.shape[0])[0] == 0      # cut short
+    assert _unpack(lib, b"\x01" + packed[5:], t.shape[0])[0] == 0   # a residual before three whole nodes
+    assert _unpack(lib, b"\xF0" + packed[1:], t.shape[0])[0] == 0   # an unknown code
+
+
+def test_float32_conversions_equal_the_codec_and_the_quantiser(lib):
+    """norm-optimal's u (float32) -> ClutchCmd_Current raw and Q16, and the torque raw -> float32,
+    as the host's codec and quantiser do them, on random values and every float32 next to a
+    rounding boundary of the raw current (k + 1/2) / 10."""
+    codec = Codec()
+    cur = codec._plan("TCU_ClutchCmd").by_name["ClutchCmd_Current"]
+    meas = codec._plan("ECU_ClutchMeas").by_name["ClutchMeas_Torque"]
+    rng = np.random.default_rng(7)
+    u = [np.float32(x) for x in rng.uniform(0.0, 1200.0, 20000)]
+    for k in range(0, 12000):
+        b = np.float32((k + 0.5) / 10.0)
+        u += [b, np.nextafter(b, np.float32(0)), np.nextafter(b, np.float32(2000))]
+    u += [np.float32(0.0), np.float32(1200.0), np.float32(1e-30)]
+    for v in u:
+        assert lib.tcu_current_raw_f32(v, cur.scale) == packer.to_raw(cur, float(v)), v
+        assert lib.tcu_q16_f32(v) == int(quantize(float(v), "u")), v
+    for raw in range(meas.raw_min, meas.raw_max + 1, 7):
+        got = np.float32(lib.tcu_torque_f32(raw, meas.scale))
+        want = np.float32(raw * meas.scale + meas.offset)
+        assert got.view(np.int32) == want.view(np.int32), raw

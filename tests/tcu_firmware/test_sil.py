@@ -102,16 +102,18 @@ def test_learn_tcu_sil_writes_the_run_folder(host_cc, tmp_path):
 
 def test_learn_tcu_refuses_float_kernel_and_other_laws(capsys, tmp_path):
     assert main(["learn", "--tcu", "sil", "--kernel", "f64", "--iterations", "1", "--out", str(tmp_path / "y")]) == 1
-    assert "--kernel q" in capsys.readouterr().err
-    assert main(["learn", "--tcu", "pil", "--method", "norm-optimal", "--iterations", "1", "--out", str(tmp_path / "x")]) == 1
-    assert "ships proposed, conventional, plead" in capsys.readouterr().err
+    assert "--kernel target" in capsys.readouterr().err
+    assert main(["learn", "--tcu", "pil", "--method", "proposed-literal", "--iterations", "1",
+                 "--out", str(tmp_path / "x")]) == 1
+    assert "ships proposed, conventional, plead, norm-optimal, not 'proposed-literal'" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["conventional", "plead"])
+@pytest.mark.parametrize("method", ["conventional", "plead", "norm-optimal"])
 def test_sil_other_laws_equal_host_q(host_cc, method, tmp_path):
-    """Every law the firmware ships (its LAWS table), 2 trials each."""
+    """Every law the firmware ships (FIRMWARE_LAWS, one image each), 2 trials each, against the
+    host's run of the same arithmetic (kernel q; norm-optimal: kernel target, float32)."""
     cfg = runs.config(2)
     cur, mx, rmse = runs.host_q(cfg, method)
     res, info, report = runs.firmware("sil", cfg, tmp_path, method)
