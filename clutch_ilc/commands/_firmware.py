@@ -143,6 +143,11 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
         per = INSTRUCTIONS_PER_TIMER_TICK / report["ticks"]
         tcu["instructions_per_tick"] = round(report["tick_work_timer"] * per)
         tcu["instructions_per_tick_with_slcan"] = round(report["busy_timer"] * per)
+        tcu["instructions_per_tick_worst"] = report.get("tick_max_timer", 0) * INSTRUCTIONS_PER_TIMER_TICK
+        if report.get("updates"):
+            tcu["instructions_per_update"] = round(report["update_timer"] * INSTRUCTIONS_PER_TIMER_TICK
+                                                   / report["updates"])
+        tcu["stack_bytes"] = report.get("stack_bytes")
     write_method_files(out, res, setup.reference.torque, setup.reference.piston_position)
     extra = {"tcu": tcu, "trial_path": {"path": "bus", "interface": "slcan", "channel": f"socket://127.0.0.1",
                                         "ecu": "in-process (firmware_sim.ecu_node)", "mode": "lockstep",

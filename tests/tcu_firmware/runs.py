@@ -150,3 +150,60 @@ class FaultLink(can.BusABC):
 
     def shutdown(self):
         super().shutdown()
+
+
+def image_size(kind, cfg, method) -> dict:
+    """flash (text + data) and static RAM (data + bss + the reserved stack) of the PIL image."""
+    import subprocess
+
+    if kind != "pil":
+        return {}
+    image = fw.build_pil(fw.write_calibration(cfg, method, setup=setup_of(cfg, method)), method)
+    out = subprocess.run(["arm-none-eabi-size", "-A", str(image)], capture_output=True, text=True, check=True).stdout
+    sec = {ln.split()[0]: int(ln.split()[1]) for ln in out.splitlines()[2:] if len(ln.split()) >= 3}
+    flash = sec.get(".text", 0) + sec.get(".ARM.exidx", 0) + sec.get(".data", 0)
+    return {"flash_bytes": flash, "static_ram_bytes": sec.get(".data", 0) + sec.get(".bss", 0),
+            "stack_reserved_bytes": sec.get(".stack", 0)}
+
+
+def equality(kind, method, n, nvm_dir) -> dict:
+    """n trials of `method` on the firmware (sil or pil) and on the Python TCU running the same
+    arithmetic over the virtual bus: are they equal bit for bit, and what the firmware measured."""
+    cfg = config(n)
+    cur, mx, rmse = host_q(cfg, method)
+    res, info, rep = firmware(kind, cfg, nvm_dir, method)
+    got = applied(res)
+    out = {"tcu": kind, "method": method, "trials": n, "host_kernel": fw.FIRMWARE_KERNEL[method],
+           "applied_currents_equal": bool(got.shape == cur.shape and np.array_equal(got, cur)),
+           "ticks_compared": int(cur.size),
+           "max_error_equal": res.max_error_nm == mx, "rmse_equal": res.rmse_nm == rmse,
+           "max_error_first_last_nm": [mx[0], mx[-1]], "ecu_bad_frames": info["ecu"]["bad_frames"],
+           "lockstep_ticks_per_s": info["ticks_per_s"], "firmware_state": rep["state"]}
+    if kind == "pil":
+        out.update(instructions_per_tick=round(rep["tick_work_timer"] * 40 / rep["ticks"]),
+                   instructions_per_tick_worst=rep["tick_max_timer"] * 40,
+                   instructions_per_tick_with_slcan=round(rep["busy_timer"] * 40 / rep["ticks"]),
+                   instructions_per_update=round(rep["update_timer"] * 40 / max(1, rep["updates"])),
+                   stack_bytes=rep["stack_bytes"], **image_size(kind, cfg, method))
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    import tempfile
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description="the firmware (SIL/PIL) against the host run of the same arithmetic")
+    ap.add_argument("--tcu", choices=("sil", "pil"), required=True)
+    ap.add_argument("--method", action="append", choices=list(fw.FIRMWARE_LAWS),
+                    help="a law the firmware ships (repeatable; default: every one)")
+    ap.add_argument("--iterations", type=int, default=20)
+    args = ap.parse_args(argv)
+    ok = True
+    for method in args.method or list(fw.FIRMWARE_LAWS):
+        with tempfile.TemporaryDirectory() as d:
+            r = equality(args.tcu, method, args.iterations, Path(d))
+        print(json.dumps(r), flush=True)
+        ok &= r["applied_currents_equal"] and r["max_error_equal"] and r["rmse_equal"] and r["ecu_bad_frames"] == 0
+    return 0 if ok else 1

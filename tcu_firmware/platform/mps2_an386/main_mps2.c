@@ -145,7 +145,7 @@ int nvm_write(unsigned slot, const void *buf, size_t n)
 }
 
 /* ---- profiling ------------------------------------------------------------------------ */
-static uint64_t probe_t0, probe_ticks, busy_ticks, update_t0, update_ticks, updates;
+static uint64_t probe_t0, probe_ticks, probe_max, busy_ticks, update_t0, update_ticks, updates;
 
 void hal_probe_update(int phase)
 {
@@ -163,7 +163,9 @@ void hal_probe_tick(int phase)
     if (phase) {
         probe_t0 = now_ticks();
     } else {
-        probe_ticks += now_ticks() - probe_t0;
+        uint64_t d = now_ticks() - probe_t0;
+        probe_ticks += d;
+        if (d > probe_max) probe_max = d;
     }
 }
 
@@ -186,6 +188,7 @@ static void report(const tcu_app_t *app)
     size_t n = tcu_report(app, line) - 1;   /* before its newline */
     /* timer ticks of 40 ns; x 40 = instructions under -icount shift=0 */
     n = put_u64(line, n, " tick_work_timer=", probe_ticks);
+    n = put_u64(line, n, " tick_max_timer=", probe_max);
     n = put_u64(line, n, " busy_timer=", busy_ticks);
     n = put_u64(line, n, " update_timer=", update_ticks);
     n = put_u64(line, n, " updates=", updates);
