@@ -129,3 +129,28 @@ def test_missing_toolchain_is_one_line_before_any_work(monkeypatch, capsys, tmp_
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing qemu-system-arm" in err and "apt-get install" in err
     assert not (tmp_path / "r").exists()
+
+
+def test_an_image_stops_on_a_calibration_of_another_law(host_cc, tmp_path):
+    """One law per image: the proposed image given norm-optimal's calibration does not run it."""
+    import socket
+    import subprocess
+
+    from clutch_ilc.tcu import firmware as fw
+
+    cfg = runs.config(1)
+    image = fw.build_sil(fw.write_calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal")),
+                         "proposed")
+    proc = subprocess.Popen([str(image), "0", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        port = int(proc.stdout.readline().split()[1])
+        with socket.create_connection(("127.0.0.1", port), timeout=5):
+            pass
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert fw.parse_report(err.decode())["state"] == "stopped"
