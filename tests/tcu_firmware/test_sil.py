@@ -91,6 +91,19 @@ def test_killed_sil_firmware_resumes_from_its_nvm(host_cc, cfg, host, tmp_path):
 
 
 @pytest.mark.slow
+def test_killed_norm_optimal_firmware_resumes_from_its_float32_nvm(host_cc, cfg, tmp_path):
+    """The float32 law's stored input (its float32 bits) and trial number survive a kill."""
+    cur, mx, rmse = runs.host_q(cfg, "norm-optimal")
+    with pytest.raises(FirmwareStopped):
+        runs.firmware("sil", cfg, tmp_path, "norm-optimal", kill_at_trial=3)
+    part = LearningResult(method="norm-optimal", t=np.arange(400) * 1e-3, u_initial=cur[0],
+                          rmse_nm=list(rmse[:2]), max_error_nm=list(mx[:2]))
+    res, info, report = runs.firmware("sil", cfg, tmp_path, "norm-optimal", resume=(part, 2))
+    assert report["resumed_at"] == 3
+    assert res.max_error_nm == mx and res.rmse_nm == rmse and np.array_equal(runs.applied(res), cur[2:])
+
+
+@pytest.mark.slow
 def test_learn_tcu_sil_writes_the_run_folder(host_cc, tmp_path):
     out = tmp_path / "run"
     assert main(["learn", "--tcu", "sil", "--iterations", "2", "--no-plots", "--quiet", "--out", str(out)]) == 0
