@@ -1,12 +1,21 @@
-"""python-can's in-process `virtual` interface, with a cheaper frame copy.
+"""python-can's in-process `virtual` interface, with a cheaper frame path.
 
 `VirtualBus.send` (python-can 4.x) hands every receiver a `copy.deepcopy` of
-the message, most of its cost per frame (`clutch-ilc bench`, lockstep_ticks_per_s,
-compares the two).  `FastVirtualBus` is the same class with `send` copying the
-frame's fields directly (the payload is copied as `bytearray`, so no receiver
-shares a buffer with the sender).  It joins the same channels as every plain
-`can.Bus(interface="virtual")` in the process (python-can's own channel
-registry), so nodes on either kind see each other's frames unchanged.
+the message, and every `recv` goes through `queue.Queue` (a lock and two
+conditions per frame) and `BusABC.recv`'s filter loop: most of the cost of a
+frame in an in-process lockstep run (`clutch-ilc bench`, lockstep_ticks_per_s,
+compares the two buses).  `FastVirtualBus` is the same class with
+
+- `send` copying the frame's fields directly (the payload as a new
+  `bytearray`, so no receiver shares a buffer with the sender);
+- an unbounded receive queue that is a `queue.SimpleQueue` (C, thread safe;
+  the `put`/`get` python-can calls on it are the same);
+- `recv` taking a frame straight off that queue when the bus has no filters
+  (with filters, `BusABC.recv` as before).
+
+It joins the same channels as every plain `can.Bus(interface="virtual")` in
+the process (python-can's own channel registry), so nodes on either kind see
+each other's frames unchanged (tests/system/test_bus_loop.py).
 """
 from __future__ import annotations
 
@@ -16,23 +25,63 @@ import time
 import can
 from can.interfaces.virtual import VirtualBus
 
+_Empty = queue.Empty
+_new_message = can.Message.__new__
+_Message = can.Message
+
 
 class FastVirtualBus(VirtualBus):
-    """`can.interfaces.virtual.VirtualBus` with a copy that avoids `copy.deepcopy`."""
+    """`can.interfaces.virtual.VirtualBus` without `copy.deepcopy` and `queue.Queue`."""
+
+    def __init__(self, channel=None, receive_own_messages: bool = False, rx_queue_size: int = 0,
+                 preserve_timestamps: bool = False, **kwargs):
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages,
+                         rx_queue_size=rx_queue_size, preserve_timestamps=preserve_timestamps, **kwargs)
+        if rx_queue_size == 0:
+            # swap the (still empty) queue python-can registered for a SimpleQueue
+            from can.interfaces.virtual import channels_lock
+            fast = queue.SimpleQueue()
+            with channels_lock:
+                i = next(i for i, q in enumerate(self.channel) if q is self.queue)
+                while not self.queue.empty():  # a frame sent between the two steps
+                    fast.put(self.queue.get_nowait())
+                self.channel[i] = self.queue = fast
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self._filters is not None:
+            return super().recv(timeout)
+        if not self._open:
+            self._check_if_open()  # raises
+        try:
+            if timeout is not None and timeout <= 0:
+                return self.queue.get(block=False)
+            return self.queue.get(block=True, timeout=timeout)
+        except _Empty:
+            return None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()  # raises
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         all_sent = True
+        own = self.queue
         for bus_queue in self.channel:
-            if bus_queue is self.queue and not self.receive_own_messages:
+            if bus_queue is own and not self.receive_own_messages:
                 continue
-            copy = can.Message(
-                timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-                channel=self.channel_id, dlc=msg.dlc, data=bytearray(msg.data), is_fd=msg.is_fd,
-                is_rx=bus_queue is not self.queue, bitrate_switch=msg.bitrate_switch,
-                error_state_indicator=msg.error_state_indicator, check=False)
+            # the fields can.Message.__init__ sets, without its keyword handling
+            copy = _new_message(_Message)
+            copy.timestamp = timestamp
+            copy.arbitration_id = msg.arbitration_id
+            copy.is_extended_id = msg.is_extended_id
+            copy.is_remote_frame = msg.is_remote_frame
+            copy.is_error_frame = msg.is_error_frame
+            copy.channel = self.channel_id
+            copy.is_fd = msg.is_fd
+            copy.is_rx = bus_queue is not own
+            copy.bitrate_switch = msg.bitrate_switch
+            copy.error_state_indicator = msg.error_state_indicator
+            copy.data = bytearray() if msg.is_remote_frame else bytearray(msg.data)
+            copy.dlc = msg.dlc
             try:
                 bus_queue.put(copy, block=True, timeout=timeout)
             except queue.Full:

@@ -119,6 +119,57 @@ def test_fast_virtual_bus_interoperates_with_python_cans_virtual_bus():
         plain.shutdown()
 
 
+def test_fast_virtual_bus_delivers_the_frame_python_cans_virtual_bus_delivers():
+    # the same frames through both buses: every field a receiver sees is equal
+    # (python-can's own deepcopy is the reference), remote and error frames included
+    frames = [
+        can.Message(arbitration_id=0x101, data=b"\x10\x20\x30\x40\x50", is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDEF, data=bytes(8), is_extended_id=True),
+        can.Message(arbitration_id=0x110, is_remote_frame=True, dlc=5, is_extended_id=False),
+        can.Message(is_error_frame=True, arbitration_id=0, dlc=0),
+        can.Message(arbitration_id=0x120, data=bytes(range(12)), is_fd=True, bitrate_switch=True,
+                    error_state_indicator=True, is_extended_id=False, timestamp=12.5),
+    ]
+    fields = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "dlc", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator")
+    got = {}
+    for kind in ("fast", "plain"):
+        ch = fresh_channel(f"fields-{kind}")
+        make = FastVirtualBus if kind == "fast" else (lambda **kw: can.Bus(interface="virtual", **kw))
+        tx, rx = make(channel=ch, preserve_timestamps=True), make(channel=ch)
+        try:
+            for m in frames:
+                tx.send(m)
+            got[kind] = [rx.recv(timeout=1.0) for _ in frames]
+            assert all(m.channel == ch for m in got[kind])
+            assert rx.recv(timeout=0.0) is None
+        finally:
+            tx.shutdown()
+            rx.shutdown()
+    for fast, plain in zip(got["fast"], got["plain"]):
+        assert type(fast) is can.Message
+        assert [getattr(fast, f) for f in fields] == [getattr(plain, f) for f in fields]
+        assert (bytes(fast.data), fast.timestamp) == (bytes(plain.data), plain.timestamp)
+        assert isinstance(fast.data, bytearray)
+
+
+def test_fast_virtual_bus_honours_filters_and_a_closed_bus():
+    ch = fresh_channel("filters")
+    tx, rx = FastVirtualBus(channel=ch), FastVirtualBus(channel=ch, can_filters=[
+        {"can_id": 0x110, "can_mask": 0x7FF, "extended": False}])
+    try:
+        for i in (0x101, 0x110, 0x120, 0x110):
+            tx.send(can.Message(arbitration_id=i, data=b"", is_extended_id=False))
+        assert [rx.recv(timeout=0.2).arbitration_id for _ in range(2)] == [0x110, 0x110]
+        assert rx.recv(timeout=0.0) is None
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    with pytest.raises(can.CanOperationError):
+        rx.recv(timeout=0.0)
+    with pytest.raises(can.CanOperationError):
+        tx.send(can.Message(arbitration_id=0x101, data=b"", is_extended_id=False))
+
+
 def test_a_local_realtime_ecu_shortens_the_gils_switch_interval_while_it_serves(node_pair):
     import sys
 
