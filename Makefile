@@ -5,7 +5,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-SOURCES := pyproject.toml setup.py $(shell find clutch_model ilc_core firmware_sim can_bridge clutch_ilc -name '*.pyx' -o -name '*.pxd' -o -name '*.[ch]' | grep -v '/build/')
+SOURCES := pyproject.toml setup.py $(shell find clutch_model ilc_core firmware_sim can_bridge clutch_ilc -name '*.pyx' -o -name '*.pxd' -o -name '*.[ch]' | grep -v '/build/') \
+           tcu_firmware/src/e2e.c tcu_firmware/src/e2e.h tcu_firmware/src/tcu_hal.h $(wildcard tcu_firmware/generated/*.[ch])
 DEMO_OUT ?= runs/demo
 
 .PHONY: demo test test-fast bench install clean vcan-vm-deps vcan-vm-test
@@ -44,8 +45,8 @@ bench: $(STAMP)
 
 clean:
 	rm -rf build *.egg-info $(VENV)
-	find clutch_model ilc_core firmware_sim -name '*.so' -delete
-	find clutch_model ilc_core firmware_sim -name '*.pyx' | sed 's/\.pyx$$/.c/' | xargs rm -f
+	find clutch_model ilc_core firmware_sim can_bridge -name '*.so' -delete
+	find clutch_model ilc_core firmware_sim can_bridge -name '*.pyx' | sed 's/\.pyx$$/.c/' | xargs rm -f
 
 # The Cortex-M4F toolchain of tests/target (issue 15, SPEC §10): installed when
 # missing and we may (root, apt-get); otherwise the target tests skip with one

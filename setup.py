@@ -21,6 +21,7 @@ EXTENSIONS = [
     "ilc_core.observer._observer",
     "clutch_model._physics",
     "firmware_sim._plant",
+    "can_bridge._frames",
 ]
 
 CSRC = "ilc_core/csrc"
@@ -29,12 +30,20 @@ C_SOURCES = {
     "ilc_core.fixed._fixed_kernels": ["q_fixed.c", "q_kernels.c"],
     "ilc_core.laws._norm_optimal_f32": ["f32_norm_optimal.c"],
 }
+# extensions on the TCU firmware's C (tcu_firmware/, docs/architecture.md): the
+# host codec calls the firmware's E2E (its CRC), which needs the generated codec
+FIRMWARE = "tcu_firmware"
+FIRMWARE_SOURCES = {
+    "can_bridge._frames": [f"{FIRMWARE}/src/e2e.c", f"{FIRMWARE}/generated/clutch.c"],
+}
+FIRMWARE_INCLUDE = [f"{FIRMWARE}/src", f"{FIRMWARE}/generated"]
 
 ext_modules = [
     Extension(
         name,
-        [name.replace(".", "/") + ".pyx"] + [f"{CSRC}/{c}" for c in C_SOURCES.get(name, [])],
-        include_dirs=[CSRC],
+        [name.replace(".", "/") + ".pyx"] + [f"{CSRC}/{c}" for c in C_SOURCES.get(name, [])]
+        + FIRMWARE_SOURCES.get(name, []),
+        include_dirs=[CSRC] + (FIRMWARE_INCLUDE if name in FIRMWARE_SOURCES else []),
         extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno"],
         libraries=["m"],
     )

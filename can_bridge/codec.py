@@ -6,6 +6,11 @@ packing with the node's transmit counters (`can_bridge.packer`), parsing
 lengths, cycle times, tick moduli, signal ranges).  E2E protection follows
 SPEC §8.2; the receive side's counter check is the supervision's
 (`can_bridge.supervision`), one state machine per received stream.
+
+`encode` and `decode` run compiled (`can_bridge._frames`, the E2E CRC in the
+TCU firmware's C) unless the codec is built with ``compiled=False``: then
+they are the Python `Packer.encode` / `Parser.decode`, the reference the
+compiled path is tested against (tests/can_bridge/test_frames.py).
 """
 from __future__ import annotations
 
@@ -30,13 +35,25 @@ class Codec(Packer, Parser):
     ----------
     dbc_path : path
         The DBC (default: `DBC_PATH`, the project's `dbc/clutch.dbc`).
+    compiled : bool
+        True (default): `encode` and `decode` are `can_bridge._frames`'
+        compiled twins of the Python ones (same bytes, same `Decoded`, same
+        counters, same errors); False: the Python reference itself.
     """
 
-    def __init__(self, dbc_path: str | PathLike = DBC_PATH):
+    def __init__(self, dbc_path: str | PathLike = DBC_PATH, *, compiled: bool = True):
         self.dbc_path = dbc_path
         self.database, layouts = load_layout(dbc_path)
         Packer.__init__(self, layouts)
         Parser.__init__(self, layouts)
+        self.compiled = bool(compiled)
+        if self.compiled:
+            from can_bridge._frames import CompiledFrames
+
+            frames = CompiledFrames(self)
+            # instance attributes: found before the class's methods, no wrapper call per frame
+            self.encode = frames.encode
+            self.decode = frames.decode
 
     # ---- the matrix ----
     def frame_id(self, name: str) -> int:
