@@ -59,6 +59,43 @@ def test_lockstep_learning_equals_the_direct_loop_up_to_quantisation(cfg, shared
     assert not np.array_equal(bus.max_error_nm, direct.max_error_nm)  # the frames really quantise
 
 
+@pytest.mark.parametrize("method", ["proposed", "norm-optimal"])
+def test_lockstep_learning_with_the_compiled_frame_path_equals_the_python_codec_bit_for_bit(cfg, shared, method):
+    # the frame path of issue 16 (compiled codec, FastVirtualBus) against the reference one
+    # (the Python codec on python-can's own VirtualBus): every current, measurement and metric equal
+    from firmware_sim.ecu_node import EcuNode
+
+    from can_bridge import Codec
+
+    runs = {}
+    for path in ("compiled", "python"):
+        ch = fresh_channel(f"path-{path}")
+        make_bus = FastVirtualBus if path == "compiled" else (lambda **kw: can.Bus(interface="virtual", **kw))
+        tcu_bus, ecu_bus = make_bus(channel=ch), make_bus(channel=ch)
+        try:
+            clock = MonotonicClock()
+            ecu = EcuNode(ecu_bus, make_plant(cfg), clock, codec=Codec(compiled=path == "compiled"))
+            ecu.poll()
+            tcu = TcuNode(tcu_bus, clock, shared[1], Ts=cfg.trial.Ts, pump=ecu.service,
+                          codec=Codec(compiled=path == "compiled"))
+            tcu.wait_for_ecu(2.0)
+            s = build_method(cfg, method, shared=shared)
+            stored = []
+            runs[path] = run_learning_on(BusTrials(tcu), s.law, s.reference.torque, s.reference.piston_position,
+                                         s.u0, 4, diagnose=lambda t, kept=stored: kept.append(t) or {})
+            runs[path].stored = stored
+        finally:
+            tcu_bus.shutdown()
+            ecu_bus.shutdown()
+    a, b = runs["compiled"], runs["python"]
+    for key in ("max_error_nm", "rmse_nm"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    assert len(a.stored) == len(b.stored) == 4
+    for ta, tb in zip(a.stored, b.stored):
+        for key in ("current", "torque_meas", "x_hat"):
+            np.testing.assert_array_equal(getattr(ta, key), getattr(tb, key))
+
+
 def test_realtime_ten_trials_at_1khz_report_jitter(cfg, shared, rig_factory):
     # timeouts of 50 ticks and no sample budget, not the shipped 5 and 4: two nodes sharing one
     # interpreter on a loaded machine stall for milliseconds; the 5-tick reaction and the budget are
