@@ -206,10 +206,12 @@ def campaign_runs_per_s() -> dict:
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)
 
 
-def _lockstep_rate(bus_cls, trials: int = 5) -> float:
-    """Ticks per second of lockstep trials over an in-process bus pair of `bus_cls`."""
+def _lockstep_rate(bus_cls, trials: int = 9, compiled: bool = True) -> float:
+    """Ticks per second of the median of `trials` lockstep trials over an in-process bus pair of `bus_cls`
+    (`compiled`: the nodes' codecs, `can_bridge.Codec(compiled=...)`)."""
     import itertools
 
+    from can_bridge import Codec
     from can_bridge.clock import MonotonicClock
     from firmware_sim.ecu_node import EcuNode
 
@@ -225,15 +227,18 @@ def _lockstep_rate(bus_cls, trials: int = 5) -> float:
     tcu_bus, ecu_bus = bus_cls(channel=channel), bus_cls(channel=channel)
     try:
         clock = MonotonicClock()
-        ecu = EcuNode(ecu_bus, make_plant(cfg), clock)
-        tcu = TcuNode(tcu_bus, clock, observer, Ts=cfg.trial.Ts, pump=ecu.service)
+        ecu = EcuNode(ecu_bus, make_plant(cfg), clock, codec=Codec(compiled=compiled))
+        tcu = TcuNode(tcu_bus, clock, observer, Ts=cfg.trial.Ts, pump=ecu.service,
+                      codec=Codec(compiled=compiled))
         ecu.poll()
         tcu.wait_for_ecu(2.0)
         tcu.run_trial(1, u)  # warm-up
-        t0 = time.perf_counter()
+        spans = []
         for i in range(2, trials + 2):
+            t0 = time.perf_counter()
             tcu.run_trial(i, u)
-        return trials * u.shape[0] / (time.perf_counter() - t0)
+            spans.append(time.perf_counter() - t0)
+        return u.shape[0] / float(np.median(spans))  # the median trial: a stray hiccup does not move it
     finally:
         tcu_bus.shutdown()
         ecu_bus.shutdown()
@@ -247,14 +252,17 @@ def lockstep_ticks_per_s() -> dict:
     """Lockstep ticks per second, TCU + ECU nodes in one process on the
     virtual interface (one command, a measurement and a bench-truth frame per
     tick, encoded, E2E-protected and decoded): `virtual` is what the CLI runs
-    (can_bridge.virtual.FastVirtualBus), `python_can_virtual` python-can's own
-    VirtualBus with its deepcopy per frame."""
+    (can_bridge.virtual.FastVirtualBus, the compiled codec), `python_can_virtual`
+    python-can's own VirtualBus with its deepcopy and queue.Queue per frame
+    (the compiled codec), `python_codec_virtual` FastVirtualBus with the
+    Python reference codec (`Codec(compiled=False)`)."""
     from can.interfaces.virtual import VirtualBus
 
     from can_bridge.virtual import FastVirtualBus
 
     return {"virtual": round(_lockstep_rate(FastVirtualBus)),
-            "python_can_virtual": round(_lockstep_rate(VirtualBus))}
+            "python_can_virtual": round(_lockstep_rate(VirtualBus)),
+            "python_codec_virtual": round(_lockstep_rate(FastVirtualBus, compiled=False))}
 
 
 @benchmark("bus_load_pct")
@@ -267,13 +275,13 @@ def bus_load_pct() -> dict:
     return {"worst_case": round(float(load["bus_load_pct"]), 2)}
 
 
-def _codec_costs_us(repeats: int) -> dict[str, float]:
+def _codec_costs_us(repeats: int, compiled: bool = True) -> dict[str, float]:
     """One pass of `codec_us`: mean cost [us] of encode and decode per message."""
     import time
 
     from can_bridge import Codec, EcuFault, EcuState, Message
 
-    codec_tx, codec_rx = Codec(), Codec()
+    codec_tx, codec_rx = Codec(compiled=compiled), Codec(compiled=compiled)
     samples = {
         Message.CLUTCH_CMD: {"ClutchCmd_Current": 612.3, "ClutchCmd_Tick": 123},
         Message.CLUTCH_MEAS: {"ClutchMeas_Torque": 151.25, "ClutchMeas_Tick": 123},
@@ -298,13 +306,21 @@ def _codec_costs_us(repeats: int) -> dict[str, float]:
     return result
 
 
+def _tick_us(costs: dict[str, float]) -> float:
+    return sum(costs[f"{op}.{m}"] for op in ("encode", "decode")
+               for m in ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth"))
+
+
 @benchmark("codec_us")
 def codec_us() -> dict:
     """Cost of one `Codec.encode` and one `Codec.decode` per message [us] (the
-    minimum of 3 passes of 5,000 each), and `tick`: the encode and decode of a
-    command, a measurement and a bench truth, one lockstep tick's frames."""
+    compiled frame path, can_bridge._frames; the minimum of 3 passes of 5,000
+    each), and `tick`: the encode and decode of a command, a measurement and a
+    bench truth, one lockstep tick's frames; `python_tick` the same with the
+    Python reference codec (`Codec(compiled=False)`)."""
     passes = [_codec_costs_us(5_000) for _ in range(3)]
     best = {k: min(p[k] for p in passes) for k in passes[0]}
-    best["tick"] = sum(best[f"{op}.{m}"] for op in ("encode", "decode")
-                       for m in ("TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth"))
+    best["tick"] = _tick_us(best)
+    python = [_codec_costs_us(5_000, compiled=False) for _ in range(3)]
+    best["python_tick"] = _tick_us({k: min(p[k] for p in python) for k in python[0]})
     return {k: round(v, 2) for k, v in best.items()}

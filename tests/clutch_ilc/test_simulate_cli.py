@@ -186,3 +186,13 @@ def test_real_update_bench_times_every_law_and_the_oracles_are_slower():
                 "norm_optimal_oracle"):
         assert result[key] > 0, key
     assert result["norm_optimal_oracle/norm_optimal"] > 1     # dense O(N^3) against the O(N) sweeps
+
+
+def test_real_frame_path_benches_time_the_compiled_and_the_python_codec():
+    # the codec and lockstep rows as `bench --json` prints them: both codecs wired, numbers, no speed asserted
+    codec = benchmarks.REGISTRY["codec_us"]()
+    assert {"tick", "python_tick", "encode.TCU_ClutchCmd", "decode.ECU_Status"} <= set(codec)
+    assert all(v > 0 for v in codec.values())
+    rates = benchmarks.REGISTRY["lockstep_ticks_per_s"]()
+    assert set(rates) == {"virtual", "python_can_virtual", "python_codec_virtual"}
+    assert all(isinstance(v, int) and v > 0 for v in rates.values())
