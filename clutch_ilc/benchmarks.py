@@ -206,23 +206,20 @@ def campaign_runs_per_s() -> dict:
     return measure_throughput(workers=(1, 2), runs=8, iterations=100)
 
 
-def _lockstep_rate(bus_cls, trials: int = 9, compiled: bool = True) -> float:
+def _lockstep_rate(bus_cls, setup, trials: int = 9, compiled: bool = True) -> float:
     """Ticks per second of the median of `trials` lockstep trials over an in-process bus pair of `bus_cls`
-    (`compiled`: the nodes' codecs, `can_bridge.Codec(compiled=...)`)."""
+    (`compiled`: the nodes' codecs, `can_bridge.Codec(compiled=...)`; `setup`:
+    `_lockstep_setup()`)."""
     import itertools
 
     from can_bridge import Codec
     from can_bridge.clock import MonotonicClock
     from firmware_sim.ecu_node import EcuNode
 
-    from clutch_ilc.config.loader import load_config
     from clutch_ilc.config.factory import make_plant
-    from clutch_ilc.learning.methods import initial_input, shared_setup
     from clutch_ilc.tcu.node import TcuNode
 
-    cfg = load_config(None)
-    ref, observer = shared_setup(cfg)
-    u = initial_input(cfg, ref)
+    cfg, observer, u = setup
     channel = f"bench-{bus_cls.__name__}-{next(_bench_channels)}"
     tcu_bus, ecu_bus = bus_cls(channel=channel), bus_cls(channel=channel)
     try:
@@ -247,6 +244,16 @@ def _lockstep_rate(bus_cls, trials: int = 9, compiled: bool = True) -> float:
 _bench_channels = __import__("itertools").count()
 
 
+def _lockstep_setup():
+    """(default config, its observer, its initial input): built once for every variant."""
+    from clutch_ilc.config.loader import load_config
+    from clutch_ilc.learning.methods import initial_input, shared_setup
+
+    cfg = load_config(None)
+    ref, observer = shared_setup(cfg)
+    return cfg, observer, initial_input(cfg, ref)
+
+
 @benchmark("lockstep_ticks_per_s")
 def lockstep_ticks_per_s() -> dict:
     """Lockstep ticks per second, TCU + ECU nodes in one process on the
@@ -260,9 +267,10 @@ def lockstep_ticks_per_s() -> dict:
 
     from can_bridge.virtual import FastVirtualBus
 
-    return {"virtual": round(_lockstep_rate(FastVirtualBus)),
-            "python_can_virtual": round(_lockstep_rate(VirtualBus)),
-            "python_codec_virtual": round(_lockstep_rate(FastVirtualBus, compiled=False))}
+    setup = _lockstep_setup()
+    return {"virtual": round(_lockstep_rate(FastVirtualBus, setup)),
+            "python_can_virtual": round(_lockstep_rate(VirtualBus, setup)),
+            "python_codec_virtual": round(_lockstep_rate(FastVirtualBus, setup, compiled=False))}
 
 
 @benchmark("bus_load_pct")

@@ -188,6 +188,7 @@ def test_real_update_bench_times_every_law_and_the_oracles_are_slower():
     assert result["norm_optimal_oracle/norm_optimal"] > 1     # dense O(N^3) against the O(N) sweeps
 
 
+@pytest.mark.slow  # ~5 s: the observer design of the default configuration, then 3 x 10 trials
 def test_real_frame_path_benches_time_the_compiled_and_the_python_codec():
     # the codec and lockstep rows as `bench --json` prints them: both codecs wired, numbers, no speed asserted
     codec = benchmarks.REGISTRY["codec_us"]()
