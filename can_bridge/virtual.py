@@ -38,7 +38,8 @@ class FastVirtualBus(VirtualBus):
         super().__init__(channel=channel, receive_own_messages=receive_own_messages,
                          rx_queue_size=rx_queue_size, preserve_timestamps=preserve_timestamps, **kwargs)
         if rx_queue_size == 0:
-            # swap the (still empty) queue python-can registered for a SimpleQueue
+            # swap the queue python-can registered for a SimpleQueue (under the
+            # registry's lock; a frame another bus sent in between is moved over)
             from can.interfaces.virtual import channels_lock
             fast = queue.SimpleQueue()
             with channels_lock:
