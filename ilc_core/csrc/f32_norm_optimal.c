@@ -236,12 +236,29 @@ void f32_norm_optimal_update(const F32Model *m, ptrdiff_t n, const float *u, con
                              const float *beta, float u_min, float u_max, float *ext, float *work,
                              float *du, float *out)
 {
+    f32_norm_optimal_update_w(m, n, u, y, x_hat, y_ref, b, a, zi, h, substeps, w_u, w_d, NULL, beta,
+                              u_min, u_max, ext, work, du, out);
+}
+
+void f32_norm_optimal_update_w(const F32Model *m, ptrdiff_t n, const float *u, const float *y,
+                               const float *x_hat, const float *y_ref, const float *b, const float *a,
+                               const float *zi, float h, int substeps, float w_u, float w_d,
+                               const float *sqw, const float *beta, float u_min, float u_max,
+                               float *ext, float *work, float *du, float *out)
+{
     float *A = work, *B = work + 4 * n, *C = work + 6 * n, *e = work + 7 * n, *gain = work + 8 * n;
     float v;
     ptrdiff_t k;
     for (k = 0; k < n; k++) out[k] = y_ref[k] - y[k];
     f32_filtfilt(b, a, zi, out, n, ext, e);
     f32_linearise(m, n, x_hat, h, substeps, A, B, C);
+    if (sqw != NULL) {
+        /* the error weight q_k: rows of G and e scaled by sqrt(q_k) */
+        for (k = 0; k < n; k++) {
+            e[k] = sqw[k] * e[k];
+            C[k] = sqw[k] * C[k];
+        }
+    }
     f32_riccati_solve(n, A, B, C, e, w_u, w_d, gain, du);
     for (k = 0; k < n; k++) {
         v = u[k] + beta[k] * du[k];

@@ -66,6 +66,15 @@ void f32_norm_optimal_update(const F32Model *m, ptrdiff_t n, const float *u, con
                              const float *beta, float u_min, float u_max, float *ext, float *work,
                              float *du, float *out);
 
+/** The same with a per-tick error weight q_k >= 0 (robust-norm-optimal): the cost
+ *  ||e - G du||^2_Q + w_u ||du||^2 + w_d ||D du||^2 with Q = diag(q), passed as
+ *  sqw = sqrt(q) (n,); sqw == NULL is the unweighted update, bit for bit. */
+void f32_norm_optimal_update_w(const F32Model *m, ptrdiff_t n, const float *u, const float *y,
+                               const float *x_hat, const float *y_ref, const float *b, const float *a,
+                               const float *zi, float h, int substeps, float w_u, float w_d,
+                               const float *sqw, const float *beta, float u_min, float u_max,
+                               float *ext, float *work, float *du, float *out);
+
 #ifdef __cplusplus
 }
 #endif

@@ -134,10 +134,12 @@ cdef void riccati_solve(Py_ssize_t n, const double* A, const double* B, const do
 cdef void norm_optimal_update(const ClutchModel* m, Py_ssize_t n, const double* u, const double* y,
                               const double* x_hat, const double* y_ref, const double* b,
                               const double* a, const double* zi, double Ts, int substeps,
-                              double w_u, double w_d, const double* beta, double u_min, double u_max,
-                              double* ext, double* work, double* du, double* out) noexcept nogil:
+                              double w_u, double w_d, const double* sqw, const double* beta,
+                              double u_min, double u_max, double* ext, double* work, double* du,
+                              double* out) noexcept nogil:
     """u_{i+1} = clip(u_i + beta du) with a step per tick, beta (n,); work holds 12 n doubles
-    (A 4n, B 2n, C n, e n, gain 4n)."""
+    (A 4n, B 2n, C n, e n, gain 4n); sqw (n,) the square root of the error weight q_k
+    (rows of G and e scaled by it: ||e - G du||^2_Q) or NULL (unweighted, bit for bit)."""
     cdef double* A = work
     cdef double* B = work + 4 * n
     cdef double* C = work + 6 * n
@@ -148,6 +150,10 @@ cdef void norm_optimal_update(const ClutchModel* m, Py_ssize_t n, const double* 
         out[k] = y_ref[k] - y[k]
     filtfilt2(b, a, zi, out, n, ext, e)
     linearise(m, n, x_hat, Ts, substeps, A, B, C)
+    if sqw != NULL:
+        for k in range(n):
+            e[k] = sqw[k] * e[k]
+            C[k] = sqw[k] * C[k]
     riccati_solve(n, A, B, C, e, w_u, w_d, gain, du)
     for k in range(n):
         out[k] = clip(u[k] + beta[k] * du[k], u_min, u_max)
@@ -184,9 +190,11 @@ def solve(const double[:, :, ::1] A, const double[:, ::1] B, const double[::1] C
 def update(params, const double[::1] u, const double[::1] y, const double[:, ::1] x_hat,
            const double[::1] y_ref, const double[::1] b, const double[::1] a, const double[::1] zi,
            double Ts, int substeps, double w_u, double w_d, const double[::1] beta, double u_min,
-           double u_max, double[::1] ext, double[::1] work, double[::1] du, double[::1] out):
+           double u_max, double[::1] ext, double[::1] work, double[::1] du, double[::1] out,
+           const double[::1] sqw=None):
     """u_{i+1} (into out) from one stored trial; beta (n,) the step per tick;
-    buffers ext (n + 18,), work (12 n,), du (n,)."""
+    buffers ext (n + 18,), work (12 n,), du (n,); sqw (n,) the square root of the
+    error weight, or None (unweighted)."""
     cdef Py_ssize_t n = u.shape[0]
     if y.shape[0] != n or x_hat.shape[0] != n or x_hat.shape[1] != 2 or y_ref.shape[0] != n \
             or out.shape[0] != n or du.shape[0] != n or beta.shape[0] != n:
@@ -195,8 +203,13 @@ def update(params, const double[::1] u, const double[::1] y, const double[:, ::1
         raise ValueError("buffers: n > 9, ext (n + 18,), work (12 n,)")
     if not w_u > 0 or not w_d >= 0 or substeps < 1:
         raise ValueError("update needs w_u > 0, w_d >= 0, substeps >= 1")
+    cdef const double* w = NULL
+    if sqw is not None:
+        if sqw.shape[0] != n:
+            raise ValueError("sqw must be (n,)")
+        w = &sqw[0]
     cdef ClutchModel m = model_from_params(params)
     with nogil:
         norm_optimal_update(&m, n, &u[0], &y[0], &x_hat[0, 0], &y_ref[0], &b[0], &a[0], &zi[0], Ts,
-                            substeps, w_u, w_d, &beta[0], u_min, u_max, &ext[0], &work[0], &du[0],
+                            substeps, w_u, w_d, w, &beta[0], u_min, u_max, &ext[0], &work[0], &du[0],
                             &out[0])

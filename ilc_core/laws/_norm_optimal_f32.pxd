@@ -25,3 +25,8 @@ cdef extern from "f32_norm_optimal.h" nogil:
                                  const float* zi, float h, int substeps, float w_u, float w_d,
                                  const float* beta, float u_min, float u_max, float* ext, float* work,
                                  float* du, float* out)
+    void f32_norm_optimal_update_w(const F32Model* m, Py_ssize_t n, const float* u, const float* y,
+                                   const float* x_hat, const float* y_ref, const float* b, const float* a,
+                                   const float* zi, float h, int substeps, float w_u, float w_d,
+                                   const float* sqw, const float* beta, float u_min, float u_max,
+                                   float* ext, float* work, float* du, float* out)

@@ -35,12 +35,19 @@ cdef class F32Tables:
     def update(self, const float[::1] u, const float[::1] y, const float[:, ::1] x_hat,
                const float[::1] y_ref, const float[::1] b, const float[::1] a, const float[::1] zi,
                float h, int substeps, float w_u, float w_d, const float[::1] beta, float u_min,
-               float u_max, float[::1] ext, float[::1] work, float[::1] du, float[::1] out):
-        """Buffers sized by the caller: ext (n + 18,), work (12 n,), the rest (n,)."""
+               float u_max, float[::1] ext, float[::1] work, float[::1] du, float[::1] out,
+               const float[::1] sqw=None):
+        """Buffers sized by the caller: ext (n + 18,), work (12 n,), the rest (n,);
+        sqw (n,) the square root of the error weight, or None (unweighted)."""
+        cdef const float* w = NULL
+        if sqw is not None:
+            if sqw.shape[0] != u.shape[0]:
+                raise ValueError("sqw must have the length of u")
+            w = &sqw[0]
         with nogil:
-            f32_norm_optimal_update(&self.m, u.shape[0], &u[0], &y[0], &x_hat[0, 0], &y_ref[0], &b[0],
-                                    &a[0], &zi[0], h, substeps, w_u, w_d, &beta[0], u_min, u_max,
-                                    &ext[0], &work[0], &du[0], &out[0])
+            f32_norm_optimal_update_w(&self.m, u.shape[0], &u[0], &y[0], &x_hat[0, 0], &y_ref[0], &b[0],
+                                      &a[0], &zi[0], h, substeps, w_u, w_d, w, &beta[0], u_min, u_max,
+                                      &ext[0], &work[0], &du[0], &out[0])
 
 
 def solve(const float[:, :, ::1] A, const float[:, ::1] B, const float[::1] C, const float[::1] e,

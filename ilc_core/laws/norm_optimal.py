@@ -15,7 +15,11 @@ the Q-filtered measured torque error, the update is
     u_{i+1} = clip(u_i + beta_i du, 0, 1200)
 
 D the (N-1) x N first difference.  Units: e [N m], du [mA], so w_u and w_d are
-in (N m / mA)^2.  The step beta_i comes from a `BetaSchedule` over the trial
+in (N m / mA)^2.  An optional error weight q_k > 0 per tick (`error_weight`,
+e.g. `end_weight`) makes the first term ||e - G du||^2_Q, Q = diag(q): the
+rows of G and e are scaled by sqrt(q_k) before the same sweeps
+(robust-norm-optimal, docs/results.md: the last ticks, which the input moves
+least, learn as fast as the rest).  The step beta_i comes from a `BetaSchedule` over the trial
 number, one for the whole trial or, with a `PhasedSchedule`, one before and
 one after contact (beta_i(t), per tick: the fill learns slowly and needs the
 long full step, the pressure-led torque ramp learns in a few trials and then
@@ -200,20 +204,39 @@ def difference_matrix(n: int) -> np.ndarray:
     return np.diff(np.eye(n), axis=0)
 
 
-def norm_optimal_step_oracle(G: np.ndarray, e: np.ndarray, w_u: float, w_d: float) -> np.ndarray:
-    """du (N,) = (G'G + w_u I + w_d D'D)^-1 G' e, dense."""
+def norm_optimal_step_oracle(G: np.ndarray, e: np.ndarray, w_u: float, w_d: float,
+                             q: np.ndarray | None = None) -> np.ndarray:
+    """du (N,) = (G'QG + w_u I + w_d D'D)^-1 G'Q e, dense (Q = diag(q), identity if q is None)."""
     n = e.shape[0]
     D = difference_matrix(n)
-    return np.linalg.solve(G.T @ G + w_u * np.eye(n) + w_d * D.T @ D, G.T @ e)
+    GQ = G.T if q is None else G.T * np.asarray(q, dtype=float)
+    return np.linalg.solve(GQ @ G + w_u * np.eye(n) + w_d * D.T @ D, GQ @ e)
 
 
 def norm_optimal_oracle(model: ClutchModel, u, y, x_hat, y_ref0, w_u: float, w_d: float, beta,
-                        cutoff_hz: float, Ts: float, substeps: int) -> np.ndarray:
-    """The whole update in NumPy: u_{i+1} (N,) [mA]; beta a scalar or (N,) per tick."""
+                        cutoff_hz: float, Ts: float, substeps: int, q: np.ndarray | None = None) -> np.ndarray:
+    """The whole update in NumPy: u_{i+1} (N,) [mA]; beta a scalar or (N,) per tick; q the error weight."""
     e = qfilter_oracle(np.asarray(y_ref0, float) - np.asarray(y, float), cutoff_hz, Ts)
     G = lifted_matrix(*lifted_model_oracle(model, x_hat, Ts, substeps))
-    du = norm_optimal_step_oracle(G, e, w_u, w_d)
+    du = norm_optimal_step_oracle(G, e, w_u, w_d, q)
     return np.clip(np.asarray(u, float) + beta * du, U_MIN, U_MAX)
+
+
+def end_weight(n: int, weight: float, ticks: float) -> np.ndarray:
+    """The error weight q (n,) of robust-norm-optimal: 1 on most of the trial,
+    rising to `weight` at the last tick, q_k = 1 + (weight - 1) exp(-(n - 1 - k) / ticks).
+
+    The last ticks' torque depends on the inputs of the ticks just before
+    (relative degree 2), which move it least: with q = 1 their error learns
+    slowly and dominates the max error for tens of trials (docs/results.md)."""
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ConfigError(f"end weight over n = {n!r} ticks: n must be an integer >= 1")
+    if not (math.isfinite(weight) and weight >= 1.0):
+        raise ConfigError(f"end_weight = {weight!r}: must be >= 1 (1: no weighting)")
+    if not (math.isfinite(ticks) and ticks > 0):
+        raise ConfigError(f"end_weight_ticks = {ticks!r}: must be > 0 ticks")
+    k = np.arange(int(n))
+    return 1.0 + (float(weight) - 1.0) * np.exp(-(int(n) - 1 - k) / float(ticks))
 
 
 # ---------------------------------------------------------------------------
@@ -279,6 +302,7 @@ class NormOptimalLaw(_LawBase):
     qfilter : the zero-phase Q-filter on the torque error.
     kernel : "f64" (compiled), "oracle" (dense NumPy), "f32" (the target's float32 C kernel)
         or "q" (runs "f64": no fixed-point version).
+    error_weight : q (N,) > 0, the per-tick weight on the error (`end_weight`), or None (q = 1).
 
     `update(trial)` uses the trial's number (`trial.number`, 1-based, as the
     learning loop's StoredTrial carries it) when it is set (> 0) and otherwise
@@ -291,7 +315,7 @@ class NormOptimalLaw(_LawBase):
     def __init__(self, params: ClutchParams, reference: Reference, Ts: float, *, w_u: float, w_d: float = 0.0,
                  schedule: BetaSchedule | PhasedSchedule = BetaSchedule(),
                  qfilter: QFilterSettings = QFilterSettings(),
-                 substeps: int = 4, kernel: str = "f64"):
+                 substeps: int = 4, kernel: str = "f64", error_weight: np.ndarray | None = None):
         kernel = parse_kernel(kernel, NO_KERNELS, ConfigError, "norm-optimal")
         super().__init__(params, reference, Ts, qfilter.cutoff_hz, Kernel.F64 if kernel == Kernel.F32 else kernel)
         self.kernel = kernel
@@ -305,6 +329,13 @@ class NormOptimalLaw(_LawBase):
         self.y_ref0 = np.ascontiguousarray(reference.torque, dtype=np.float64)
         self.t = np.asarray(reference.t, dtype=float)
         self._after = schedule.after(self.t) if isinstance(schedule, PhasedSchedule) else None
+        self.q = None if error_weight is None else np.asarray(error_weight, dtype=np.float64).copy()
+        if self.q is not None and (self.q.shape != (self.n,) or not np.all(np.isfinite(self.q))
+                                   or not np.all(self.q > 0)):
+            raise ConfigError(f"norm-optimal error weight must be (N,) = ({self.n},), finite and > 0, "
+                              f"got shape {self.q.shape}")
+        self._sqw = None if self.q is None else np.sqrt(self.q)
+        self._sqw32 = None if self.q is None else self._sqw.astype(np.float32)
         self._work_no = np.empty(WORK_PER_TICK * self.n)
         self._du = np.empty(self.n)
         self._count = 0
@@ -334,14 +365,14 @@ class NormOptimalLaw(_LawBase):
             raise ConfigError("norm-optimal beta must be finite and >= 0 on every tick")
         if self.kernel == "oracle":
             return norm_optimal_oracle(self.model, u, y, x_hat, self.y_ref0, self.w_u, self.w_d, beta,
-                                       self.cutoff_hz, self.Ts, self.substeps)
+                                       self.cutoff_hz, self.Ts, self.substeps, self.q)
         if self.kernel == "f32":
             return self._update_f32(u, y, x_hat, beta)
         from ilc_core.laws import _norm_optimal
         out = np.empty(self.n)
         _norm_optimal.update(self.params, u, y, x_hat, self.y_ref0, self.b, self.a, self.zi, self.Ts,
                              self.substeps, self.w_u, self.w_d, beta, U_MIN, U_MAX,
-                             self._work, self._work_no, self._du, out)
+                             self._work, self._work_no, self._du, out, self._sqw)
         return out
 
     def _update_f32(self, u, y, x_hat, beta) -> np.ndarray:
@@ -352,7 +383,7 @@ class NormOptimalLaw(_LawBase):
             u.astype(f), y.astype(f), np.ascontiguousarray(x_hat, dtype=f), self.y_ref0.astype(f),
             self.b.astype(f), self.a.astype(f), self.zi.astype(f), f(self.Ts / self.substeps), self.substeps,
             f(self.w_u), f(self.w_d), beta.astype(f), f(U_MIN), f(U_MAX), np.empty(n + 2 * PADLEN, f),
-            np.empty(WORK_PER_TICK * n, f), du, out)
+            np.empty(WORK_PER_TICK * n, f), du, out, self._sqw32)
         self._du[:] = du
         return out.astype(np.float64)   # exact: the float32 bits survive the widening
 
@@ -366,9 +397,10 @@ class NormOptimalLaw(_LawBase):
         schedule = s.describe() if isinstance(s, PhasedSchedule) else asdict(s)
         return {"name": self.name, "w_u": self.w_u, "w_d": self.w_d, "q_cutoff_hz": self.cutoff_hz,
                 "schedule": schedule, "substeps": self.substeps, "kernel": self.kernel,
-                "kernel_run": "f64" if self.kernel == "q" else self.kernel}
+                "kernel_run": "f64" if self.kernel == "q" else self.kernel,
+                **({} if self.q is None else {"error_weight_max": float(self.q.max())})}
 
 
-__all__ = ["BetaSchedule", "PhasedSchedule", "NormOptimalLaw", "lifted_model", "lifted_model_oracle", "lifted_matrix",
+__all__ = ["BetaSchedule", "PhasedSchedule", "NormOptimalLaw", "end_weight", "lifted_model", "lifted_model_oracle", "lifted_matrix",
            "difference_matrix", "norm_optimal_step_oracle", "norm_optimal_oracle", "solve_step",
            "KERNELS", "PADLEN"]

@@ -12,7 +12,7 @@ from clutch_model.params import NOMINAL
 from ilc_core.errors import ConfigError, NonFiniteError, ShapeError
 from clutch_model.model import ClutchModel
 from clutch_model.nominal_sim import NominalPlant
-from ilc_core.laws.norm_optimal import (BetaSchedule, NormOptimalLaw, PhasedSchedule, difference_matrix,
+from ilc_core.laws.norm_optimal import (BetaSchedule, NormOptimalLaw, PhasedSchedule, difference_matrix, end_weight,
                                    lifted_matrix, lifted_model, lifted_model_oracle, norm_optimal_step_oracle,
                                    solve_step)
 from ilc_core.observer.observer import Observer, design_observer_gains
@@ -275,3 +275,54 @@ def test_summary_and_table_carry_trial_efficiency():
     assert "max @10" in header and "to 5 N m" in header and "to 2 N m" in header
     assert fast_row.split()[4:7] == ["1.40", "3", "5"]
     assert slow_row.split()[4:7] == ["28.00", "-", "-"]
+
+
+# --- the error weight of robust-norm-optimal ------------------------------------------------
+
+def test_end_weight_profile():
+    q = end_weight(400, 10.0, 3.0)
+    assert q.shape == (400,) and q[-1] == 10.0
+    assert abs(q[-4] - (1.0 + 9.0 * np.exp(-1.0))) < 1e-12       # one e-fold three ticks back
+    assert np.all(np.diff(q) >= 0) and np.all(np.diff(q[-30:]) > 0) and abs(q[0] - 1.0) < 1e-12
+    np.testing.assert_array_equal(end_weight(50, 1.0, 3.0), np.ones(50))   # 1: no weighting
+    for bad in ((400, 0.5, 3.0), (400, float("nan"), 3.0), (400, 10.0, 0.0), (0, 10.0, 3.0)):
+        with pytest.raises(ConfigError):
+            end_weight(*bad)
+
+
+def test_weighted_update_matches_the_weighted_dense_oracle(trial):
+    u, y, x_hat = trial
+    q = end_weight(400, 10.0, 3.0)
+    out = {k: NormOptimalLaw(NOMINAL, REF, TS, w_u=1.0, w_d=30.0, substeps=SUBSTEPS, kernel=k, error_weight=q)
+           .update_arrays(u, y, x_hat, beta=0.7) for k in ("f64", "oracle")}
+    np.testing.assert_allclose(out["f64"], out["oracle"], rtol=0, atol=1e-9)
+    plain = NormOptimalLaw(NOMINAL, REF, TS, w_u=1.0, w_d=30.0, substeps=SUBSTEPS).update_arrays(u, y, x_hat, beta=0.7)
+    assert np.abs(out["f64"] - plain).max() > 0.1                 # the weight changes the step ...
+    assert np.abs(out["f64"] - plain)[-20:].max() > np.abs(out["f64"] - plain)[:300].max()  # ... most at the end
+
+
+def test_unit_weight_is_the_unweighted_law_bit_for_bit(trial):
+    u, y, x_hat = trial
+    for kernel in ("f64", "f32"):
+        a = NormOptimalLaw(NOMINAL, REF, TS, w_u=0.3, w_d=5.0, substeps=SUBSTEPS, kernel=kernel)
+        b = NormOptimalLaw(NOMINAL, REF, TS, w_u=0.3, w_d=5.0, substeps=SUBSTEPS, kernel=kernel,
+                           error_weight=np.ones(400))
+        np.testing.assert_array_equal(a.update_arrays(u, y, x_hat, beta=0.7), b.update_arrays(u, y, x_hat, beta=0.7))
+
+
+def test_weighted_dense_step_minimises_the_weighted_cost(lifted, trial):
+    A, B, C = lifted
+    G = lifted_matrix(A, B, C)
+    e = trial[1][::-1].copy() * 0.01
+    q = end_weight(400, 10.0, 3.0)
+    du = norm_optimal_step_oracle(G, e, 1.0, 2.0, q)
+    D = difference_matrix(400)
+    cost = lambda d: np.sum(q * (e - G @ d) ** 2) + np.sum(d ** 2) + 2.0 * np.sum((D @ d) ** 2)  # noqa: E731
+    rng = np.random.default_rng(3)
+    assert all(cost(du) < cost(du + 1e-3 * rng.standard_normal(400)) for _ in range(5))
+
+
+def test_error_weight_is_validated(trial):
+    for bad in (np.ones(399), np.zeros(400), np.full(400, np.nan)):
+        with pytest.raises(ConfigError, match="error weight"):
+            NormOptimalLaw(NOMINAL, REF, TS, w_u=1.0, error_weight=bad)

@@ -53,3 +53,13 @@ def test_f32_is_a_norm_optimal_kernel_only():
     assert law.describe()["kernel"] == "f32" and law.describe()["kernel_run"] == "f32"
     with pytest.raises(ConfigError, match="kernel"):
         NormOptimalLaw(NOMINAL, REF, TS, w_u=1.0, kernel="f16")
+
+
+def test_f32_weighted_update_follows_f64(trial):  # noqa: F811
+    from ilc_core.laws.norm_optimal import end_weight
+    u, y, x_hat = trial
+    q = end_weight(400, 10.0, 3.0)
+    out = {k: NormOptimalLaw(NOMINAL, REF, TS, w_u=1.0, w_d=30.0, substeps=SUBSTEPS, kernel=k, error_weight=q)
+           .update_arrays(u, y, x_hat, beta=0.7) for k in ("f64", "f32")}
+    step = np.abs(out["f64"] - u).max()
+    assert step > 1.0 and np.abs(out["f32"] - out["f64"]).max() <= REL_UPDATE * step
