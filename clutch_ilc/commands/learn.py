@@ -36,8 +36,9 @@ def _common(p) -> None:
                    help="TOML file overriding any subset of the default configuration")
     p.add_argument("--kernel", choices=RUN_KERNELS, default=None,
                    help="controller kernels: float64 (default); q = fixed point (observer, proposed, "
-                        "conventional and plead; norm-optimal stays float64); target = the arithmetic "
-                        "of the Cortex-M4F throughout (q, and float32 norm-optimal; docs/target.md); "
+                        "conventional and plead; the norm-optimal laws stay float64); target = the arithmetic "
+                        "of the Cortex-M4F throughout (q, and float32 for norm-optimal and "
+                        "robust-norm-optimal; docs/target.md); "
                         "a resume keeps the run's")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

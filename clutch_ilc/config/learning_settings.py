@@ -67,3 +67,22 @@ class NormOptimalSettings:
     beta_ramp_decay: float = 0.8
     beta_split_s: float = 0.020      # the split, after the contact time t_c [s]
     beta_blend_s: float = 0.005      # width of the blend [s]
+
+
+@dataclass(frozen=True)
+class RobustNormOptimalSettings(NormOptimalSettings):
+    """robust-norm-optimal: the norm-optimal law of [norm_optimal] with its
+    weights and step chosen over the tolerance band of SPEC §9 rather than on
+    the SPEC plant (docs/results.md, "Learning over the band"): an error weight
+    q_k = 1 + (end_weight - 1) exp(-(N - 1 - k) / end_weight_ticks) on the last
+    ticks, a weight on the input's first difference, and a step of 1.2 held for 25
+    trials in both phases, then falling as 1.2 (25 / i)^2.5."""
+
+    w_d: float = 30.0
+    beta0: float = 1.2
+    beta_fill_hold: int = 25
+    beta_fill_decay: float = 2.5
+    beta_ramp_hold: int = 25
+    beta_ramp_decay: float = 2.5
+    end_weight: float = 10.0         # error weight at the last tick (1: none)
+    end_weight_ticks: float = 3.0    # its decay towards 1, back from the last tick [ticks]

@@ -36,7 +36,7 @@ from clutch_model.params import SPOOL_TRAVEL
 
 from ilc_core.laws.ilc import ConventionalSettings, PleadSettings
 from clutch_ilc.config.learning_settings import (LearningSettings, NormOptimalSettings,
-                                ProposedSettings)
+                                ProposedSettings, RobustNormOptimalSettings)
 
 Rule = Callable[[Any], "str | None"]  # returns an error text or None
 
@@ -102,6 +102,11 @@ SECTIONS: dict[str, Section] = {
     "norm_optimal": Section("norm_optimal", NormOptimalSettings, positive,
                             {"w_d": non_negative, "beta_min": non_negative, "beta_fill_decay": non_negative,
                              "beta_ramp_decay": non_negative, "beta_split_s": any_value}),
+    "robust_norm_optimal": Section("robust_norm_optimal", RobustNormOptimalSettings, positive,
+                                   {"w_d": non_negative, "beta_min": non_negative,
+                                    "beta_fill_decay": non_negative, "beta_ramp_decay": non_negative,
+                                    "beta_split_s": any_value,
+                                    "end_weight": lambda v: None if v >= 1 else "must be >= 1 (1: no weighting)"}),
 }
 
 
@@ -217,23 +222,25 @@ def _cross_checks(cfg: Config) -> None:
                                          ("conventional", "error_cutoff_hz", False),
                                          ("conventional", "update_cutoff_hz", True),
                                          ("plead", "cutoff_hz", False),
-                                         ("norm_optimal", "error_cutoff_hz", False)):
+                                         ("norm_optimal", "error_cutoff_hz", False),
+                                         ("robust_norm_optimal", "error_cutoff_hz", False)):
         value = getattr(cfg.sections[section], key)
         if zero_means_off and value == 0:
             continue
         if not 0 < value < nyquist:
             raise ConfigError(f"[{section}] {key} = {value!r}: must lie in (0, {nyquist:g}) Hz, "
                               f"the Nyquist frequency of [trial] Ts = {tr.Ts!r}")
-    no = cfg.sections["norm_optimal"]
-    if no.beta0 > 2.0:
-        raise ConfigError(f"[norm_optimal] beta0 = {no.beta0!r}: must be <= 2 (a step beyond twice the "
-                          f"model's correction overshoots even on an exact model)")
-    if no.beta_min > no.beta0:
-        raise ConfigError(f"[norm_optimal] beta_min = {no.beta_min!r}: must be <= beta0 = {no.beta0!r}")
-    split = ref.t_c + no.beta_split_s
-    if not 0 < split < tr.T:
-        raise ConfigError(f"[norm_optimal] beta_split_s = {no.beta_split_s!r}: t_c + beta_split_s must lie "
-                          f"inside the trial (0, {tr.T!r}) s")
+    for sec in ("norm_optimal", "robust_norm_optimal"):
+        no = cfg.sections[sec]
+        if no.beta0 > 2.0:
+            raise ConfigError(f"[{sec}] beta0 = {no.beta0!r}: must be <= 2 (a step beyond twice the "
+                              f"model's correction overshoots even on an exact model)")
+        if no.beta_min > no.beta0:
+            raise ConfigError(f"[{sec}] beta_min = {no.beta_min!r}: must be <= beta0 = {no.beta0!r}")
+        split = ref.t_c + no.beta_split_s
+        if not 0 < split < tr.T:
+            raise ConfigError(f"[{sec}] beta_split_s = {no.beta_split_s!r}: t_c + beta_split_s must lie "
+                              f"inside the trial (0, {tr.T!r}) s")
     obs = cfg.sections["observer"]
     x1_max = nom.x_pz0 + 10 * nom.sigma * nom.N_c
     if obs.x1_initial > x1_max:

@@ -3,6 +3,9 @@
     proposed      paper eq. 6 (observer-based, lower-order derivatives)
     norm-optimal  SPEC §6: norm-optimal ILC on the nominal model linearised
                   along the observer estimate (Amann, Owens and Rogers 1996)
+    robust-norm-optimal  the same law with its weights and step chosen over
+                  the SPEC §9 tolerance band (an error weight on the last
+                  ticks, a difference weight, a longer-held step; docs/results.md)
     conventional  paper §4.2.3, Ahn et al. model-inverse gain on y''
     plead         Bristow et al. P-type with phase lead and Q-filter
 
@@ -26,11 +29,13 @@ from ilc_core.trajectory import desired_trajectory
 from clutch_ilc.config.loader import Config
 from clutch_ilc.learning.profiles import configured_fill_profile
 
-METHODS = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
+METHODS = ("proposed", "norm-optimal", "robust-norm-optimal", "conventional", "plead", "proposed-literal")
 #: Q-format of the solenoid current in the fixed-point kernels (docs/fixed_point.md §2)
 U_Q = 16
 #: the methods `compare` runs by default
-DEFAULT_COMPARE = ("proposed", "norm-optimal", "conventional", "plead", "proposed-literal")
+DEFAULT_COMPARE = ("proposed", "norm-optimal", "robust-norm-optimal", "conventional", "plead", "proposed-literal")
+#: the norm-optimal family: float32 on the target (--kernel target), float64 update otherwise
+NORM_OPTIMAL = ("norm-optimal", "robust-norm-optimal")
 
 
 def check_methods(names) -> tuple[str, ...]:
@@ -138,7 +143,7 @@ def law_kernel(kernel: str, method: str) -> str:
     if kernel not in RUN_KERNELS:
         raise ConfigError(f"kernel must be one of {RUN_KERNELS}, got {kernel!r}")
     if kernel == "target":
-        return "f32" if method == "norm-optimal" else "q"
+        return "f32" if method in NORM_OPTIMAL else "q"
     return kernel
 
 
@@ -182,17 +187,22 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         s = cfg.conventional
         inner = ilc.ConventionalLaw(P, ref, Ts, s, ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz), kernel=kernel)
         law = ConfiguredLaw(inner, name, asdict(s), Ts, s.update_cutoff_hz, kernel)
-    elif name == "norm-optimal":
+    elif name in NORM_OPTIMAL:
         # kernel "q" runs the float64 update: it has no fixed-point version (the observer does);
         # "f32" (from --kernel target) the float32 C kernel of the target
-        s = cfg.norm_optimal
+        s = cfg.norm_optimal if name == "norm-optimal" else cfg.robust_norm_optimal
         schedule = norm_optimal.PhasedSchedule(
             fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
             ramp=norm_optimal.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
             t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
+        weight = None
+        if name == "robust-norm-optimal":
+            weight = norm_optimal.end_weight(ref.torque.shape[0], s.end_weight, s.end_weight_ticks)
         inner = norm_optimal.NormOptimalLaw(P, ref, Ts, w_u=s.w_u, w_d=s.w_d, schedule=schedule,
                                             qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
-                                            substeps=cfg.observer.substeps, kernel=kernel)
+                                            substeps=cfg.observer.substeps, kernel=kernel,
+                                            error_weight=weight)
+        inner.name = name
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
         s = cfg.plead

@@ -27,7 +27,7 @@ from clutch_ilc.learning.loop import LearningResult
 TRIAL_HEADER = ["t_s", "current_ma", "torque_meas_nm", "torque_true_nm", "torque_ref_nm",
                 "piston_pos_m", "piston_hat_m", "piston_ref_m", "chamber_pressure_pa", "spool_pos_m"]
 
-METHOD_STYLE = {"proposed": "tab:blue", "norm-optimal": "black", "conventional": "tab:red",
+METHOD_STYLE = {"proposed": "tab:blue", "norm-optimal": "black", "robust-norm-optimal": "tab:olive", "conventional": "tab:red",
                 "plead": "tab:green", "proposed-literal": "tab:purple", "conventional-literal": "tab:orange"}
 #: trials shown in the detail panel of fig_errors.png (what a calibration bench pays for)
 FIRST_TRIALS = 30

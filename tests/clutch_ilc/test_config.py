@@ -130,3 +130,26 @@ def test_config_section_observer():
     assert cfg.with_values("observer", substeps=2).observer.substeps == 2
     with pytest.raises(ConfigError, match="observer"):
         cfg.with_values("observer", q_spool=-1.0)
+
+
+def test_config_section_robust_norm_optimal():
+    from clutch_ilc.learning.methods import DEFAULT_COMPARE, METHODS, build_method
+
+    cfg = load_config(None)
+    assert "robust-norm-optimal" in METHODS and "robust-norm-optimal" in DEFAULT_COMPARE
+    s = cfg.robust_norm_optimal
+    law = build_method(cfg, "robust-norm-optimal").law
+    assert law.name == "robust-norm-optimal" and law.settings["end_weight"] == s.end_weight
+    q = law.law.q
+    assert q[-1] == s.end_weight and q[0] == 1.0 and law.law.w_d == s.w_d
+    assert build_method(cfg, "norm-optimal").law.law.q is None      # today's law keeps q = 1
+    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] end_weight"):
+        cfg.with_values("robust_norm_optimal", end_weight=0.5)
+    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] end_weight_ticks"):
+        cfg.with_values("robust_norm_optimal", end_weight_ticks=0.0)
+    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] beta0"):
+        cfg.with_values("robust_norm_optimal", beta0=3.0)
+    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] error_cutoff_hz"):
+        cfg.with_values("robust_norm_optimal", error_cutoff_hz=600.0)
+    # the target runs its float32 kernel, with the weight (one C source, docs/target.md)
+    assert build_method(cfg, "robust-norm-optimal", kernel="target").law.law.kernel == "f32"

@@ -119,3 +119,19 @@ def test_fixed_point_controller_follows_the_float64_one(cfg):
     np.testing.assert_allclose(runs["q"].max_error_nm, runs["f64"].max_error_nm, atol=0.02)
     np.testing.assert_allclose(runs["q"].u_final, runs["f64"].u_final, atol=0.05)
     assert np.any(runs["q"].u_final != runs["f64"].u_final)  # it really ran in fixed point
+
+
+def test_robust_norm_optimal_learns_a_band_plant_that_norm_optimal_is_slow_on():
+    """SPEC §9 variant 6 (campaign seed 0, noise seed 0): the last ticks' error keeps
+    today's norm-optimal above 4 N m for 25 trials; the end weight takes it under 2."""
+    from clutch_ilc.campaign.plan import CampaignSpec, variant_config
+
+    cfg = variant_config(load_config(None), CampaignSpec(variants=7, seeds=(0,), methods=("norm-optimal",),
+                                                         iterations=20), 6)
+    mx = {}
+    for m in ("norm-optimal", "robust-norm-optimal"):
+        s = build_method(cfg, m)
+        mx[m] = run_learning(make_plant(cfg), s.observer, s.law, s.reference.torque, s.reference.piston_position,
+                             s.u0, 20, snapshots=[]).max_error_nm
+    assert mx["norm-optimal"][-1] > 4.0
+    assert max(mx["robust-norm-optimal"][14:]) < 2.0 and mx["robust-norm-optimal"][9] < 2.5
