@@ -166,7 +166,8 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
     """`ilc_update_us` rows of the norm-optimal law (default [norm_optimal], one
     N = 400 trial, validation included): norm_optimal = compiled (linearisation
     along x_hat, O(N) Riccati sweeps), median of 50 calls; norm_optimal_oracle =
-    G formed explicitly and solved densely, median of 3 calls."""
+    G formed explicitly and solved densely, median of 3 calls; robust_norm_optimal = the
+    same compiled update with the error weight of [robust_norm_optimal], median of 50."""
     from clutch_ilc.learning.methods import build_method
 
     clock = time.perf_counter_ns
@@ -179,7 +180,9 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
     oracle = NormOptimalLaw(f64.params, ref, f64.Ts, w_u=f64.w_u, w_d=f64.w_d, schedule=f64.schedule,
                             qfilter=QFilterSettings(cutoff_hz=f64.cutoff_hz), substeps=f64.substeps,
                             kernel="oracle")
-    for name, law, runs in (("norm_optimal", f64, 50), ("norm_optimal_oracle", oracle, 3)):
+    robust = build_method(cfg, "robust-norm-optimal", kernel="f64", shared=(ref, None)).law.law
+    for name, law, runs in (("norm_optimal", f64, 50), ("norm_optimal_oracle", oracle, 3),
+                            ("robust_norm_optimal", robust, 50)):
         times = []
         for _ in range(runs):
             t0 = clock()

@@ -183,7 +183,7 @@ def test_real_update_bench_times_every_law_and_the_oracles_are_slower():
     # the bench builds its laws as the CLI does: a change to the method wiring must not break it
     result = benchmarks.REGISTRY["ilc_update_us"]()
     for key in ("f64", "oracle", "q", "conventional_f64", "conventional_q", "norm_optimal",
-                "norm_optimal_oracle"):
+                "norm_optimal_oracle", "robust_norm_optimal"):
         assert result[key] > 0, key
     assert result["norm_optimal_oracle/norm_optimal"] > 1     # dense O(N^3) against the O(N) sweeps
 
