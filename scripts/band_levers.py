@@ -169,6 +169,7 @@ LEVERS = {
                                                   q=NO.end_weight(400, 10, 3)),
     "end10-floor-phases-wd30": lambda cfg, st: Stepped(_law(cfg, st, w_d=30.0, q=NO.end_weight(400, 10, 3)),
                                                        noise_floor(1.5, c=2.0, decay=1.5, per_phase=True)),
+    "robust-fill-hold60": lambda cfg, st: _robust(cfg, st, beta_fill_hold=60, beta_fill_decay=2.0),
     "shipped": lambda cfg, st: _robust(cfg, st),
     "robust-beta1-hold30": lambda cfg, st: _robust(cfg, st, beta0=1.0, beta_fill_hold=30, beta_ramp_hold=30),
     "robust-beta1.3-hold30": lambda cfg, st: _robust(cfg, st, beta0=1.3, beta_fill_hold=30, beta_ramp_hold=30),
