@@ -42,7 +42,8 @@ def check_args(args) -> None:
     if args.method is not None and args.method not in FIRMWARE_LAWS:
         raise ConfigError(f"the TCU firmware ships {', '.join(FIRMWARE_LAWS)}, not {args.method!r}")
     if args.kernel not in (None, "q", "target"):
-        raise ConfigError(f"--tcu {kind} runs the firmware's arithmetic (fixed point; norm-optimal in float32): "
+        raise ConfigError(f"--tcu {kind} runs the firmware's arithmetic (fixed point; norm-optimal and "
+                          f"robust-norm-optimal in float32): "
                           f"use --kernel target or leave --kernel out (the host run of the same arithmetic is "
                           f"--tcu python --kernel target)")
     if args.no_bus or args.realtime or args.inject or args.log or args.interface not in (None, "virtual") \
@@ -137,7 +138,7 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
             bar.close()
     report = proc.report() or {}
     tcu = {"kind": kind, **target_info(image, kind), "law": method,
-           "arithmetic": "float32 (kernel target)" if method == "norm-optimal" else "fixed point (kernel q)",
+           "arithmetic": "float32 (kernel target)" if method in fw.FIRMWARE_FLOAT32 else "fixed point (kernel q)",
            "lockstep_ticks_per_s": info["ticks_per_s"], "ecu": info["ecu"], "firmware": report}
     if kind == "pil" and report.get("ticks"):
         per = INSTRUCTIONS_PER_TIMER_TICK / report["ticks"]

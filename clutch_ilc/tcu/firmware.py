@@ -21,8 +21,11 @@ and the processes that run it.
 
 Which laws the firmware ships: `FIRMWARE_LAWS`, one image per law (the build
 passes -DTCU_LAW=<id>, tcu_firmware/src/tcu_cal.h): proposed, conventional and
-plead in fixed point (as `--kernel q` runs them), norm-optimal in float32 (as
-`--kernel target` runs it: ilc_core/csrc/f32_norm_optimal.c).
+plead in fixed point (as `--kernel q` runs them), norm-optimal and
+robust-norm-optimal in float32 (as `--kernel target` runs them:
+ilc_core/csrc/f32_norm_optimal.c; robust-norm-optimal's image is a fifth law,
+the same update with its per-tick error weight, so norm-optimal's image stays
+as it was).
 """
 from __future__ import annotations
 
@@ -53,9 +56,12 @@ DBC = ROOT / "dbc" / "clutch.dbc"
 CACHE = bt.CACHE / "tcu_firmware"
 
 #: method name -> TCU_LAW of its image (tcu_firmware/src/tcu_cal.h): one law per image
-FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2, "norm-optimal": 3}
+FIRMWARE_LAWS = {"proposed": 0, "conventional": 1, "plead": 2, "norm-optimal": 3, "robust-norm-optimal": 4}
 #: the host kernel choice whose arithmetic each law's firmware runs (`learn --kernel ...`)
-FIRMWARE_KERNEL = {"proposed": "q", "conventional": "q", "plead": "q", "norm-optimal": "target"}
+FIRMWARE_KERNEL = {"proposed": "q", "conventional": "q", "plead": "q", "norm-optimal": "target",
+                   "robust-norm-optimal": "target"}
+#: the laws whose firmware runs the float32 norm-optimal update (tcu_cal_no_t)
+FIRMWARE_FLOAT32 = ("norm-optimal", "robust-norm-optimal")
 
 APP_SOURCES = [SRC / "e2e.c", SRC / "tcu_app.c", SRC / "convert.c", SRC / "slcan.c", SRC / "tcu_report.c",
                SRC / "f32_pack.c", GENERATED / "clutch.c"] + \
@@ -197,6 +203,10 @@ def _norm_optimal_block(cfg, setup, n: int) -> str:
     packed = b"".join(pack_f32_table(t[name]) for name in ("F0", "dF0", "c", "dc", "dh"))
     arrays = "".join([_arr("uint8_t", "NO_PACKED", np.frombuffer(packed, np.uint8)), farr("NO_U0", setup.u0),
                       farr("NO_YREF", inner.y_ref0), darr("NO_AFTER", after), darr("NO_BETA", pairs)])
+    weighted = ""
+    if setup.name == "robust-norm-optimal":
+        arrays += _sqw_tail(inner, n, farr)
+        weighted = f"\n    .sqw_tail = NO_SQW_TAIL, .n_sqw_tail = {n - _sqw_head(inner)},"
     body = f"""
 static const tcu_cal_no_t TCU_CAL_NO = {{
     .model = {{NULL, NULL, NULL, NULL, NULL, {nodes}, {f(k["inv_step"])}, {f(k["k2"])},
@@ -208,16 +218,36 @@ static const tcu_cal_no_t TCU_CAL_NO = {{
     .h = {f(inner.Ts / inner.substeps)}, .w_u = {f(inner.w_u)}, .w_d = {f(inner.w_d)},
     .u_min = {f(U_MIN)}, .u_max = {f(U_MAX)}, .x0 = {{{f(x0[0])}, {f(x0[1])}}},
     .after = NO_AFTER, .beta = NO_BETA, .n_beta = {len(pairs) // 2},
-    .cmd_scale = {_f64(cur.scale)}, .meas_scale = {_f64(meas.scale)},
+    .cmd_scale = {_f64(cur.scale)}, .meas_scale = {_f64(meas.scale)},{weighted}
 }};
 """
     return arrays + body
 
 
+def _sqw_head(inner) -> int:
+    """Ticks at the start of the trial whose float32 sqrt(q_k) is exactly 1.0f."""
+    w = inner._sqw32
+    if w is None:
+        raise ConfigError("robust-norm-optimal's law has no error weight")
+    off = np.flatnonzero(w != np.float32(1.0))
+    return int(off[0]) if off.size else int(w.shape[0])
+
+
+def _sqw_tail(inner, n: int, farr) -> str:
+    """The robust law's error weight as the firmware holds it: float32(sqrt(q_k)) exactly as the
+    host hands it to the kernel (NormOptimalLaw._sqw32), only from its first value that is not
+    1.0f on (the weight rises only over the trial's end: `end_weight`)."""
+    w = np.asarray(inner._sqw32, np.float32)
+    if w.shape != (n,):
+        raise ConfigError(f"robust-norm-optimal's error weight has {w.shape} values, the trial {n} ticks")
+    head = _sqw_head(inner)
+    return farr("NO_SQW_TAIL", w[head:] if head < n else np.ones(1, np.float32))
+
+
 def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
                 answer_timeout_s: float | None = None, setup=None) -> tuple[str, int]:
     """(C source of TCU_CAL, cal_id) for `method` under `cfg`: fixed point as
-    `--kernel q`, norm-optimal in float32 as `--kernel target`;
+    `--kernel q`, norm-optimal and robust-norm-optimal in float32 as `--kernel target`;
     answer_timeout_s: SPEC §8.3's 2 s unless given (tests of the PIL abort)."""
     from can_bridge import Codec, packer
     from ilc_core.fixed import fixedpoint as fp
@@ -233,7 +263,7 @@ def calibration(cfg, method: str, *, expect_bench_truth: bool = True,
     law, obs = setup.law, setup.observer
     inner = law.law
     plead = method == "plead"
-    nopt = method == "norm-optimal"
+    nopt = method in FIRMWARE_FLOAT32
     n = int(inner.y_ref0.shape[0]) if plead else int(inner.n)
     if n > N_MAX:
         raise ConfigError(f"[trial] {n} ticks: the firmware's buffers hold {N_MAX}")

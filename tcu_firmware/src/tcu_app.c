@@ -18,7 +18,7 @@ static union { int32_t q[2 * TCU_N_MAX]; float f[2 * TCU_N_MAX]; } x_mem;
 #define x_hat (x_mem.q)
 
 /* ---- the learning law this image ships (TCU_LAW, tcu_cal.h) ------------------------ */
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#if TCU_LAW_IS_NO
 #include "f32_pack.h"
 static float u_f[TCU_N_MAX];            /* the learned input, float32 mA: the law's state */
 static float no_tables[5][TCU_F32_NODES];   /* F0, dF0, c, dc, dh, unpacked at start */
@@ -27,6 +27,9 @@ static F32Model no_model;               /* the calibration's constants with the 
 static union {
     struct {
         float beta[TCU_N_MAX], ext[TCU_N_MAX + 2 * F32_PAD], work[F32_NO_WORK_PER_TICK * TCU_N_MAX], du[TCU_N_MAX];
+#if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+        float sqw[TCU_N_MAX];   /* sqrt(q_k) of every tick, formed from the calibration's tail */
+#endif
     } u;
     struct {
         tcu_nvm_t slot, image;
@@ -62,8 +65,8 @@ static void law_update(const tcu_cal_t *c, int32_t *out)
 {
     q_plead(c->n_ticks, u_q, y_buf, c->y_ref, c->L, c->L_sh, c->lead, c->coef, c->u_min, c->u_max, work, sig, out);
 }
-#elif TCU_LAW != TCU_LAW_NORM_OPTIMAL
-#error "TCU_LAW: one of TCU_LAW_PROPOSED, TCU_LAW_CONVENTIONAL, TCU_LAW_PLEAD, TCU_LAW_NORM_OPTIMAL"
+#elif !TCU_LAW_IS_NO
+#error "TCU_LAW: one of TCU_LAW_PROPOSED, TCU_LAW_CONVENTIONAL, TCU_LAW_PLEAD, TCU_LAW_NORM_OPTIMAL, TCU_LAW_ROBUST_NORM_OPTIMAL"
 #endif
 
 static uint32_t crc32(const void *p, size_t n)
@@ -159,7 +162,7 @@ static void prepare_input(tcu_app_t *app)
 {
     const tcu_cal_t *c = app->cal;
     unsigned k;
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#if TCU_LAW_IS_NO
     for (k = 0; k < c->n_ticks; k++) {
         if (app->trial == 1) {
             u_f[k] = c->no->u0[k];
@@ -175,7 +178,7 @@ static void prepare_input(tcu_app_t *app)
 #endif
 }
 
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#if TCU_LAW_IS_NO
 /* The five float32 tables from their packed flash image into RAM (lossless); -1 if malformed. */
 static int unpack_tables(const tcu_cal_no_t *p)
 {
@@ -211,8 +214,12 @@ void tcu_app_init(tcu_app_t *app, const tcu_cal_t *cal)
         app->state = TCU_STOPPED;   /* a calibration of another law than this image ships */
         return;
     }
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
-    if (cal->no == NULL || unpack_tables(cal->no) != 0) {
+#if TCU_LAW_IS_NO
+    if (cal->no == NULL || unpack_tables(cal->no) != 0
+#if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+        || cal->no->n_sqw_tail > cal->n_ticks || (cal->no->n_sqw_tail > 0 && cal->no->sqw_tail == NULL)
+#endif
+    ) {
         app->state = TCU_STOPPED;
         return;
     }
@@ -262,7 +269,7 @@ static void discard(tcu_app_t *app, int why, uint64_t now)
     start_trial(app, now);      /* the same trial, the same input */
 }
 
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#if TCU_LAW_IS_NO
 /* The host's NormOptimalLaw._update_f32 on what this trial recorded: y the codec's
  * float64 torque rounded to float32, x_hat the Q39 estimate (tick 0: float32(x_hat0),
  * as the host records it), both turned into float32 in place; beta_i(t_k) formed in
@@ -282,10 +289,19 @@ static void learn(tcu_app_t *app)
         x_mem.f[2 * k] = k == 0 ? p->x0[0] : (float)x1 * q39;
         x_mem.f[2 * k + 1] = k == 0 ? p->x0[1] : (float)x2 * q39;
         scratch.u.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
+#if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+        scratch.u.sqw[k] = k + p->n_sqw_tail < c->n_ticks ? 1.0f : p->sqw_tail[k + p->n_sqw_tail - c->n_ticks];
+#endif
     }
+#if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+    f32_norm_optimal_update_w(&no_model, c->n_ticks, u_f, y_mem.f, x_mem.f, p->y_ref, p->b, p->a, p->zi, p->h,
+                              c->substeps, p->w_u, p->w_d, scratch.u.sqw, scratch.u.beta, p->u_min, p->u_max,
+                              scratch.u.ext, scratch.u.work, scratch.u.du, y_mem.f);
+#else
     f32_norm_optimal_update(&no_model, c->n_ticks, u_f, y_mem.f, x_mem.f, p->y_ref, p->b, p->a, p->zi, p->h,
                             c->substeps, p->w_u, p->w_d, scratch.u.beta, p->u_min, p->u_max, scratch.u.ext,
                             scratch.u.work, scratch.u.du, y_mem.f);
+#endif
     memcpy(u_f, y_mem.f, sizeof(float) * c->n_ticks);
 }
 #else
@@ -328,7 +344,7 @@ static void tick_answered(tcu_app_t *app, uint64_t now, int32_t y_raw)
     hal_probe_tick(1);
     x_hat[2 * k] = app->obs.x1;
     x_hat[2 * k + 1] = app->obs.x2;
-#if TCU_LAW == TCU_LAW_NORM_OPTIMAL
+#if TCU_LAW_IS_NO
     y_buf[k] = y_raw;
 #else
     y_buf[k] = tcu_torque_q(y_raw, 20);

@@ -25,9 +25,12 @@
 #define TCU_LAW_CONVENTIONAL 1
 #define TCU_LAW_PLEAD 2
 #define TCU_LAW_NORM_OPTIMAL 3      /* float32: ilc_core/csrc/f32_norm_optimal.c */
+#define TCU_LAW_ROBUST_NORM_OPTIMAL 4   /* the same float32 update with its per-tick error weight */
 #ifndef TCU_LAW
 #define TCU_LAW TCU_LAW_PROPOSED
 #endif
+/** The norm-optimal family (float32, tcu_cal_no_t): norm-optimal and robust-norm-optimal. */
+#define TCU_LAW_IS_NO (TCU_LAW == TCU_LAW_NORM_OPTIMAL || TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL)
 
 /** The norm-optimal law's calibration (float32, as `--kernel target` runs it on the
  *  host: ilc_core.laws.norm_optimal.NormOptimalLaw._update_f32).  The step
@@ -51,6 +54,14 @@ typedef struct tcu_cal_no {
     const double *beta;         /* (2 n_beta,) (fill_i, ramp_i) of the update after trial i = 1..n_beta */
     uint16_t n_beta;
     double cmd_scale, meas_scale; /* ClutchCmd_Current, ClutchMeas_Torque: physical per raw (the DBC's) */
+#if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+    /* sqrt(q_k) in float32, as the host hands it to f32_norm_optimal_update_w (NormOptimalLaw._sqw32):
+     * exactly 1.0f on ticks 0 .. N - n_sqw_tail - 1, these n_sqw_tail values on the last ticks
+     * (end_weight: q rises only over the trial's end).  Only in this law's image, so the
+     * norm-optimal image keeps its layout. */
+    const float *sqw_tail;
+    uint16_t n_sqw_tail;
+#endif
 } tcu_cal_no_t;
 
 typedef struct tcu_cal {
