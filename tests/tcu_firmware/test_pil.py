@@ -66,25 +66,25 @@ def test_killed_qemu_resumes_from_its_nvm_files(arm_toolchain, cfg2, host2, tmp_
 
 
 @pytest.mark.slow
-def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchain, tmp_path):
-    """norm-optimal in float32 on the Cortex-M4F: 2 trials bit for bit like `learn --kernel target`,
-    and its image within SPEC §10 (flash and static RAM <= 64 KiB, stack <= 4 KiB, tick <= 8,400,
-    float32 update <= 20,000,000 instructions)."""
+@pytest.mark.parametrize("method", ["norm-optimal", "robust-norm-optimal"])
+def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchain, method, tmp_path):
+    """norm-optimal and robust-norm-optimal (its error weight) in float32 on the Cortex-M4F: 2 trials
+    bit for bit like `learn --kernel target`, and each image within SPEC §10 (flash and static RAM
+    <= 64 KiB, stack <= 4 KiB, tick <= 8,400, float32 update <= 20,000,000 instructions)."""
     import subprocess
 
     from clutch_ilc.tcu import firmware as fw
 
     cfg = runs.config(2)
-    cur, mx, rmse = runs.host_q(cfg, "norm-optimal")
-    res, info, report = runs.firmware("pil", cfg, tmp_path, "norm-optimal")
+    cur, mx, rmse = runs.host_q(cfg, method)
+    res, info, report = runs.firmware("pil", cfg, tmp_path, method)
     assert np.array_equal(runs.applied(res), cur) and res.max_error_nm == mx and res.rmse_nm == rmse
     assert not np.array_equal(cur[0], cur[1]) and info["ecu"]["bad_frames"] == 0
     assert report["state"] == "finished" and report["updates"] == 1
     assert report["tick_work_timer"] * 40 / report["ticks"] <= 8_400
     assert 100_000 < report["update_timer"] * 40 <= 20_000_000
     assert 0 < report["stack_bytes"] <= 4096
-    image = fw.build_pil(fw.write_calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal")),
-                         "norm-optimal")
+    image = fw.build_pil(fw.write_calibration(cfg, method, setup=runs.setup_of(cfg, method)), method)
     text, data, bss = (int(v) for v in subprocess.run(["arm-none-eabi-size", str(image)], capture_output=True,
                                                       text=True, check=True).stdout.split("\n")[1].split()[:3])
     assert text + data <= 65_536 and data + bss <= 65_536

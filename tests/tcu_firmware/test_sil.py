@@ -118,20 +118,44 @@ def test_learn_tcu_refuses_float_kernel_and_other_laws(capsys, tmp_path):
     assert "--kernel target" in capsys.readouterr().err
     assert main(["learn", "--tcu", "pil", "--method", "proposed-literal", "--iterations", "1",
                  "--out", str(tmp_path / "x")]) == 1
-    assert "ships proposed, conventional, plead, norm-optimal, not 'proposed-literal'" in capsys.readouterr().err
+    assert "ships proposed, conventional, plead, norm-optimal, robust-norm-optimal, not 'proposed-literal'" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["conventional", "plead", "norm-optimal"])
+@pytest.mark.parametrize("method", ["conventional", "plead", "norm-optimal", "robust-norm-optimal"])
 def test_sil_other_laws_equal_host_q(host_cc, method, tmp_path):
     """Every law the firmware ships (FIRMWARE_LAWS, one image each), 2 trials each, against the
-    host's run of the same arithmetic (kernel q; norm-optimal: kernel target, float32)."""
+    host's run of the same arithmetic (kernel q; norm-optimal and robust-norm-optimal: kernel
+    target, float32; trial 2 is the first weighted update's, so robust's error weight is in it)."""
     cfg = runs.config(2)
     cur, mx, rmse = runs.host_q(cfg, method)
     res, info, report = runs.firmware("sil", cfg, tmp_path, method)
     assert np.array_equal(runs.applied(res), cur) and res.max_error_nm == mx and res.rmse_nm == rmse
     assert not np.array_equal(cur[0], cur[1]) and info["ecu"]["bad_frames"] == 0
+
+
+def test_robust_calibration_holds_the_weight_the_host_kernel_gets():
+    """robust-norm-optimal's image: sqrt(q_k) of [robust_norm_optimal] (q_k = 1 + (end_weight - 1)
+    exp(-(N-1-k)/end_weight_ticks), written out here) as float32, the ticks before its tail exactly 1."""
+    import re
+
+    from clutch_ilc.tcu import firmware as fw
+
+    cfg = runs.config(2)
+    text, _ = fw.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
+    s = cfg.robust_norm_optimal
+    n = cfg.trial.n_ticks
+    k = np.arange(n)
+    want = np.sqrt(1.0 + (s.end_weight - 1.0) * np.exp(-(n - 1 - k) / s.end_weight_ticks)).astype(np.float32)
+    tail = np.array([float.fromhex(v[:-1]) for v in
+                     re.search(r"NO_SQW_TAIL\[\d+\] = \{([^}]*)\}", text).group(1).split(",")], np.float32)
+    n_tail = int(re.search(r"\.n_sqw_tail = (\d+)", text).group(1))
+    assert n_tail == tail.size and 10 < n_tail < 100          # the non-unit end only: 4 bytes a value
+    assert np.array_equal(want[n - n_tail:], tail) and tail[0] != 1.0
+    assert np.all(want[:n - n_tail] == np.float32(1.0))
+    plain, _ = fw.calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal"))
+    assert "sqw" not in plain                                  # norm-optimal's image keeps its layout
 
 
 def test_missing_toolchain_is_one_line_before_any_work(monkeypatch, capsys, tmp_path):
