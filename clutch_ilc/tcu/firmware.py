@@ -201,10 +201,16 @@ def _norm_optimal_block(cfg, setup, n: int) -> str:
         raise ConfigError(f"the norm-optimal tables have {nodes} nodes: the firmware holds {F32_NODES_MAX}")
     # the five tables packed (lossless; unpacked into RAM at start: f32_pack.h), in tcu_cal_no_t's order
     packed = b"".join(pack_f32_table(t[name]) for name in ("F0", "dF0", "c", "dc", "dh"))
+    # robust-norm-optimal with one schedule before and after contact (its defaults): the host's
+    # fill + (ramp - fill) w_k is fill + 0.0 = fill on every tick, so its image holds no blend
+    # (N doubles); norm-optimal's image keeps its own as it was
+    robust = setup.name == "robust-norm-optimal"
+    no_blend = robust and all(pairs[j] == pairs[j + 1] for j in range(0, len(pairs), 2))
     arrays = "".join([_arr("uint8_t", "NO_PACKED", np.frombuffer(packed, np.uint8)), farr("NO_U0", setup.u0),
-                      farr("NO_YREF", inner.y_ref0), darr("NO_AFTER", after), darr("NO_BETA", pairs)])
+                      farr("NO_YREF", inner.y_ref0), "" if no_blend else darr("NO_AFTER", after),
+                      darr("NO_BETA", pairs)])
     weighted = ""
-    if setup.name == "robust-norm-optimal":
+    if robust:
         arrays += _sqw_tail(inner, n, farr)
         weighted = f"\n    .sqw_tail = NO_SQW_TAIL, .n_sqw_tail = {n - _sqw_head(inner)},"
     body = f"""
@@ -217,7 +223,7 @@ static const tcu_cal_no_t TCU_CAL_NO = {{
     .zi = {{{", ".join(f(x) for x in inner.zi)}}},
     .h = {f(inner.Ts / inner.substeps)}, .w_u = {f(inner.w_u)}, .w_d = {f(inner.w_d)},
     .u_min = {f(U_MIN)}, .u_max = {f(U_MAX)}, .x0 = {{{f(x0[0])}, {f(x0[1])}}},
-    .after = NO_AFTER, .beta = NO_BETA, .n_beta = {len(pairs) // 2},
+    .after = {"NULL" if no_blend else "NO_AFTER"}, .beta = NO_BETA, .n_beta = {len(pairs) // 2},
     .cmd_scale = {_f64(cur.scale)}, .meas_scale = {_f64(meas.scale)},{weighted}
 }};
 """

@@ -288,9 +288,12 @@ static void learn(tcu_app_t *app)
         y_mem.f[k] = tcu_torque_f32(raw, p->meas_scale);
         x_mem.f[2 * k] = k == 0 ? p->x0[0] : (float)x1 * q39;
         x_mem.f[2 * k + 1] = k == 0 ? p->x0[1] : (float)x2 * q39;
-        scratch.u.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
 #if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL
+        /* no blend in the image: the host's fill + (ramp - fill) w_k with ramp == fill, i.e. fill */
+        scratch.u.beta[k] = (float)(p->after == NULL ? fill : fill + (ramp - fill) * p->after[k]);
         scratch.u.sqw[k] = k + p->n_sqw_tail < c->n_ticks ? 1.0f : p->sqw_tail[k + p->n_sqw_tail - c->n_ticks];
+#else
+        scratch.u.beta[k] = (float)(fill + (ramp - fill) * p->after[k]);
 #endif
     }
 #if TCU_LAW == TCU_LAW_ROBUST_NORM_OPTIMAL

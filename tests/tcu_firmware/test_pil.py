@@ -88,3 +88,5 @@ def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchai
     text, data, bss = (int(v) for v in subprocess.run(["arm-none-eabi-size", str(image)], capture_output=True,
                                                       text=True, check=True).stdout.split("\n")[1].split()[:3])
     assert text + data <= 65_536 and data + bss <= 65_536
+    if method == "robust-norm-optimal":     # and at the default 300 trials (16 bytes of step a trial)
+        assert runs.image_size("pil", runs.config(300), method)["flash_bytes"] <= 65_536

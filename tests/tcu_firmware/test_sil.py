@@ -154,8 +154,25 @@ def test_robust_calibration_holds_the_weight_the_host_kernel_gets():
     assert n_tail == tail.size and 10 < n_tail < 100          # the non-unit end only: 4 bytes a value
     assert np.array_equal(want[n - n_tail:], tail) and tail[0] != 1.0
     assert np.all(want[:n - n_tail] == np.float32(1.0))
+    assert ".after = NULL" in text      # one schedule before and after contact: no blend in flash
     plain, _ = fw.calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal"))
-    assert "sqw" not in plain                                  # norm-optimal's image keeps its layout
+    assert "sqw" not in plain and ".after = NO_AFTER" in plain  # norm-optimal's image keeps its layout
+
+
+@pytest.mark.slow
+def test_sil_robust_with_two_schedules_keeps_the_blend(host_cc, tmp_path):
+    """robust-norm-optimal whose ramp step falls from trial 2 on (beta_ramp_hold = 1): the image
+    carries the blend w_k again and trial 3 (the update after trial 2, fill != ramp) is still
+    bit for bit the host's."""
+    from clutch_ilc.tcu import firmware as fw
+
+    cfg = runs.config(3).with_values("robust_norm_optimal", beta_ramp_hold=1)
+    text, _ = fw.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
+    assert ".after = NO_AFTER" in text
+    cur, mx, rmse = runs.host_q(cfg, "robust-norm-optimal")
+    res, info, report = runs.firmware("sil", cfg, tmp_path, "robust-norm-optimal")
+    assert np.array_equal(runs.applied(res), cur) and res.max_error_nm == mx and res.rmse_nm == rmse
+    assert cur.shape == (3, 400) and info["ecu"]["bad_frames"] == 0
 
 
 def test_missing_toolchain_is_one_line_before_any_work(monkeypatch, capsys, tmp_path):
