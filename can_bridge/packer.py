@@ -28,12 +28,7 @@ def to_raw(s: SignalLayout, value) -> int:
     kind = type(value)
     if kind is float and s.scaled:
         if s.low <= value <= s.high:
-            raw = math.floor((value - s.offset) / s.scale + 0.5)
-            if raw < s.raw_min:
-                raw = s.raw_min
-            elif raw > s.raw_max:
-                raw = s.raw_max
-            return raw & s.mask
+            return _quantised(s, value)
     elif kind is int and (s.is_tick or s.integer) and s.raw_min <= value and \
             (s.is_tick or value <= s.raw_max):
         return value & s.mask
@@ -72,11 +67,18 @@ def _to_raw_checked(s: SignalLayout, value) -> int:
         if not (s.low <= value <= s.high):
             # also catches NaN, which fails every comparison
             raise _fail(s, value, f"outside {s.range_text}")
-        raw = math.floor((value - s.offset) / s.scale + 0.5)
-        if raw < s.raw_min:
-            raw = s.raw_min
-        elif raw > s.raw_max:
-            raw = s.raw_max
+        return _quantised(s, value)
+    return raw & s.mask
+
+
+def _quantised(s: SignalLayout, value: float) -> int:
+    """Raw bits of an in-range physical value: rounded half up to the DBC's step, clamped to
+    the raw range (an edge of [low, high] may round one step outside it)."""
+    raw = math.floor((value - s.offset) / s.scale + 0.5)
+    if raw < s.raw_min:
+        raw = s.raw_min
+    elif raw > s.raw_max:
+        raw = s.raw_max
     return raw & s.mask
 
 

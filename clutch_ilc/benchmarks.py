@@ -168,18 +168,13 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
     along x_hat, O(N) Riccati sweeps), median of 50 calls; norm_optimal_oracle =
     G formed explicitly and solved densely, median of 3 calls; robust_norm_optimal = the
     same compiled update with the error weight of [robust_norm_optimal], median of 50."""
-    from clutch_ilc.learning.methods import build_method
+    from clutch_ilc.learning.methods import build_method, norm_optimal_law
 
     clock = time.perf_counter_ns
     result = {}
-    from ilc_core.laws.ilc import QFilterSettings
-    from ilc_core.laws.norm_optimal import NormOptimalLaw
-
     f64 = build_method(cfg, "norm-optimal", kernel="f64", shared=(ref, None)).law.law
     # the oracle is no run kernel (--kernel): the same law, built with kernel="oracle"
-    oracle = NormOptimalLaw(f64.params, ref, f64.Ts, w_u=f64.w_u, w_d=f64.w_d, schedule=f64.schedule,
-                            qfilter=QFilterSettings(cutoff_hz=f64.cutoff_hz), substeps=f64.substeps,
-                            kernel="oracle")
+    oracle = norm_optimal_law(cfg, ref, cfg.norm_optimal, kernel="oracle")
     robust = build_method(cfg, "robust-norm-optimal", kernel="f64", shared=(ref, None)).law.law
     for name, law, runs in (("norm_optimal", f64, 50), ("norm_optimal_oracle", oracle, 3),
                             ("robust_norm_optimal", robust, 50)):

@@ -18,6 +18,7 @@ numbers in docs/results.md can be re-measured.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -33,20 +34,15 @@ from clutch_ilc.campaign.worker import _shared_for, row_metrics  # noqa: E402
 from clutch_ilc.config.factory import make_plant  # noqa: E402
 from clutch_ilc.config.loader import load_config  # noqa: E402
 from clutch_ilc.learning.loop import run_learning  # noqa: E402
-from clutch_ilc.learning.methods import build_method  # noqa: E402
+from clutch_ilc.learning.methods import build_method, norm_optimal_law  # noqa: E402
 from ilc_core.laws import norm_optimal as NO  # noqa: E402
-from ilc_core.laws.ilc import U_MAX, U_MIN, QFilterSettings, qfilter  # noqa: E402
+from ilc_core.laws.ilc import U_MAX, U_MIN, qfilter  # noqa: E402
 
 
 def _law(cfg, setup, *, q=None, **no_settings):
     """The norm-optimal law of [norm_optimal] with some settings changed and an error weight q."""
-    s = cfg.norm_optimal.__class__(**{**vars(cfg.norm_optimal), **no_settings})
-    sched = NO.PhasedSchedule(fill=NO.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
-                              ramp=NO.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
-                              t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
-    return NO.NormOptimalLaw(cfg.nominal_params, setup.reference, cfg.trial.Ts, w_u=s.w_u, w_d=s.w_d,
-                             schedule=sched, qfilter=QFilterSettings(cutoff_hz=s.error_cutoff_hz),
-                             substeps=cfg.observer.substeps, error_weight=q)
+    s = dataclasses.replace(cfg.norm_optimal, **no_settings)
+    return norm_optimal_law(cfg, setup.reference, s, error_weight=q)
 
 
 class Stepped:
@@ -124,10 +120,7 @@ class TrueModel:
     def __init__(self, cfg, setup, along_model):
         P, pl = cfg.nominal_params, cfg.plant
         self.params = P.replace(F_s=P.F_s * pl.F_s_factor, I_0=P.I_0 + pl.I_0_offset_ma)
-        base = setup.law.law
-        self.law = NO.NormOptimalLaw(self.params, setup.reference, base.Ts, w_u=base.w_u, w_d=base.w_d,
-                                     schedule=base.schedule, qfilter=QFilterSettings(cutoff_hz=base.cutoff_hz),
-                                     substeps=base.substeps)
+        self.law = norm_optimal_law(cfg, setup.reference, cfg.norm_optimal, params=self.params)
         self.along_model = along_model
 
     def describe(self):

@@ -160,6 +160,20 @@ def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object
                               kernel=law_kernel(kernel, "observer"))
 
 
+def norm_optimal_law(cfg: Config, ref: Reference, s, *, kernel: str = "f64", error_weight=None,
+                     params=None) -> norm_optimal.NormOptimalLaw:
+    """The NormOptimalLaw of settings `s` (a [norm_optimal]-shaped section: weights, Q-filter,
+    the phased step schedule split at t_c + beta_split_s), on the nominal model unless `params`."""
+    schedule = norm_optimal.PhasedSchedule(
+        fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
+        ramp=norm_optimal.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
+        t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
+    return norm_optimal.NormOptimalLaw(cfg.nominal_params if params is None else params, ref, cfg.trial.Ts,
+                                       w_u=s.w_u, w_d=s.w_d, schedule=schedule,
+                                       qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
+                                       substeps=cfg.observer.substeps, kernel=kernel, error_weight=error_weight)
+
+
 def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
     """Law, observer, reference and initial input of one method; `shared` is
     the (reference, observer) pair of `shared_setup` when several methods run."""
@@ -191,17 +205,10 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         # kernel "q" runs the float64 update: it has no fixed-point version (the observer does);
         # "f32" (from --kernel target) the float32 C kernel of the target
         s = cfg.norm_optimal if name == "norm-optimal" else cfg.robust_norm_optimal
-        schedule = norm_optimal.PhasedSchedule(
-            fill=norm_optimal.BetaSchedule(s.beta0, s.beta_fill_hold, s.beta_fill_decay, s.beta_min),
-            ramp=norm_optimal.BetaSchedule(s.beta0, s.beta_ramp_hold, s.beta_ramp_decay, s.beta_min),
-            t_split=cfg.reference.t_c + s.beta_split_s, blend_s=s.beta_blend_s)
         weight = None
         if name == "robust-norm-optimal":
             weight = norm_optimal.end_weight(ref.torque.shape[0], s.end_weight, s.end_weight_ticks)
-        inner = norm_optimal.NormOptimalLaw(P, ref, Ts, w_u=s.w_u, w_d=s.w_d, schedule=schedule,
-                                            qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
-                                            substeps=cfg.observer.substeps, kernel=kernel,
-                                            error_weight=weight)
+        inner = norm_optimal_law(cfg, ref, s, kernel=kernel, error_weight=weight)
         inner.name = name
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
