@@ -129,7 +129,7 @@ BUDGETS = {"tick_instructions": 8_400, "fixed_update_instructions": 3_000_000,
            "static_ram_bytes": 64 * 1024, "stack_bytes": 4 * 1024}
 N_TICKS = 400
 #: the laws, by the BENCH_LAW number of target/mps2_an386/bench_main.c
-UPDATES = ("proposed", "conventional", "plead", "norm-optimal-f32")
+UPDATES = ("proposed", "conventional", "plead", "norm-optimal-f32", "robust-norm-optimal-f32")
 
 
 def golden_vectors_header() -> Path:
@@ -282,14 +282,14 @@ def table(results: dict) -> str:
     opt = rows[0][1]["opt"] if rows else ""
     lines = [f"Cortex-M4F (QEMU mps2-an386, {opt}), N = {N_TICKS}: executed instructions counted by QEMU; "
              f"time at {CLOCK_HZ / 1e6:.0f} MHz, 1 instruction = 1 cycle",
-             f"{'firmware (observer +)':<22}{'tick max':>10}{'tick mean':>11}{'update':>12}{'update ms':>11}"
+             f"{'firmware (observer +)':<26}{'tick max':>10}{'tick mean':>11}{'update':>12}{'update ms':>11}"
              f"{'flash B':>9}{'RAM B':>8}{'stack B':>9}  budget",
-             f"{'budget':<22}{b['tick_instructions']:>10,}{'':>11}{'3.0M/20M':>12}{'':>11}"
+             f"{'budget':<26}{b['tick_instructions']:>10,}{'':>11}{'3.0M/20M':>12}{'':>11}"
              f"{b['flash_bytes']:>9,}{b['static_ram_bytes']:>8,}{b['stack_bytes']:>9,}"]
     for _, d in rows:
         ok = "ok" if all(d["within_budget"].values()) else \
             "OVER: " + ",".join(k for k, v in d["within_budget"].items() if not v)
-        lines.append(f"{d['law']:<22}{d['tick_instructions_max']:>10,}{d['tick_instructions_mean']:>11,.0f}"
+        lines.append(f"{d['law']:<26}{d['tick_instructions_max']:>10,}{d['tick_instructions_mean']:>11,.0f}"
                      f"{d['update_instructions']:>12,}{d['update_ms']:>11.2f}{d['flash_bytes']:>9,}"
                      f"{d['static_ram_bytes']:>8,}{d['stack_bytes']:>9,}  {ok}")
     return "\n".join(lines)

@@ -3,7 +3,8 @@
  * (clutch_ilc/bench_target.py: QEMU -singlestep -d exec,nochain).
  *
  * One image per law the firmware ships (BENCH_LAW: 1 proposed, 2
- * conventional, 3 plead, 4 norm-optimal in float32), so flash and RAM are
+ * conventional, 3 plead, 4 norm-optimal in float32, 5 robust-norm-optimal in
+ * float32: the same update with its error weight), so flash and RAM are
  * those of a firmware with the observer and that law.  Segments, in this
  * order: N control ticks (one observer step plus the command, i.e. the
  * learned input of that tick), then one learning update.  Every trial buffer is
@@ -15,9 +16,7 @@
 #include <stdint.h>
 
 #define GV_STIMULUS __attribute__((section(".stimulus")))
-#include "f32_norm_optimal.h"
-#include "golden_vectors.h"
-#include "q_kernels.h"
+#include "golden_vectors.h"   /* and, after the vectors, f32_norm_optimal.h and q_kernels.h */
 #include "semihost.h"
 
 #define N GV_ILC_N
@@ -26,7 +25,7 @@ size_t stack_high_water(void);
 
 /* the trial buffers of a TCU */
 static int32_t u[N], y[N], x_hat[2 * N], y_ref[3 * N], z_ref[3 * N];
-#if BENCH_LAW == 4
+#if BENCH_LAW >= 4
 static float fu[N], fy[N], fx_hat[2 * N], fy_ref[N], fbeta[N];
 static float f_ext[N + 2 * F32_PAD], f_work[F32_NO_WORK_PER_TICK * N], f_du[N], f_next[N];
 #else
@@ -80,32 +79,9 @@ int main(void)
         y_ref[k] = GV_ILC_IN[4 * N + k];
         z_ref[k] = GV_ILC_IN[7 * N + k];
     }
-    m.h = GV_TABLES;
-    m.dh = GV_TABLES + GV_MODEL_N;
-    m.P_f = GV_TABLES + 2 * GV_MODEL_N;
-    m.T_sd_s = GV_TABLES + 3 * GV_MODEL_N;
-    m.T_sd_e = GV_TABLES + 4 * GV_MODEL_N;
-    m.T_g_s = GV_TABLES + 5 * GV_MODEL_N;
-    m.T_g_e = GV_TABLES + 6 * GV_MODEL_N;
-    m.n = GV_MODEL_N;
-    m.s = GV_SHIFT;
-    m.P_s = GV_P_S;
-    m.P_t = GV_P_T;
-    m.a22 = GV_A22;
-    m.bP = GV_BP;
-    m.c0 = GV_C0;
-    m.g = GV_G;
-    K.mant = GV_GAIN_MANT;
-    K.expo = GV_GAIN_EXPO;
-    K.M = GV_GAIN_M;
-    K.idx_scale = GV_IDX_SCALE;
-    K.idx_q = GV_IDX_Q;
-    st.x1 = 0;
-    st.x2 = 0;
-    st.hstep = GV_HSTEP;
-    st.x1_max = GV_X1_MAX;
-    st.x2_max = GV_X2_MAX;
-    st.substeps = GV_SUBSTEPS;
+    gv_qmodel(&m);
+    gv_qgain(&K);
+    gv_qobs_state(&st);
 
     /* the observer's torque input is Q16 (the learning update's is Q20) */
     for (k = 0; k < N; k++) {
@@ -129,23 +105,15 @@ int main(void)
     q_plead(N, u, y, y_ref, GV_PLEAD_L, GV_PLEAD_L_SH, GV_PLEAD_LEAD, GV_COEF, 0, u_max, work, sig,
             u_next);
     bench_end();
-#elif BENCH_LAW == 4
+#elif BENCH_LAW == 4 || BENCH_LAW == 5
     {
         F32Model fm;
-        fm.F0 = GV_F32_T_F0;
-        fm.dF0 = GV_F32_T_DF0;
-        fm.c = GV_F32_T_C;
-        fm.dc = GV_F32_T_DC;
-        fm.dh = GV_F32_T_DH;
-        fm.n = GV_F32_TABLE_N;
-        fm.inv_step = GV_F32_INV_STEP;
-        fm.k2 = GV_F32_K2;
-        fm.inv_A_p = GV_F32_INV_A_P;
-        fm.P_s = GV_F32_P_S;
-        fm.P_t = GV_F32_P_T;
-        fm.A_s_cs = GV_F32_A_S_CS;
-        fm.k_s_cs = GV_F32_K_S_CS;
-        fm.g = GV_F32_G;
+#if BENCH_LAW == 5
+        const float *sqw = GV_F32_SQW;   /* robust-norm-optimal: the error weight as sqrt(q) */
+#else
+        const float *sqw = NULL;
+#endif
+        gv_f32_model(&fm);
         for (k = 0; k < N; k++) {
             fu[k] = GV_F32_U[k];
             fy[k] = GV_F32_Y[k];
@@ -155,13 +123,13 @@ int main(void)
             fbeta[k] = GV_F32_BETA[k];
         }
         bench_begin();
-        f32_norm_optimal_update(&fm, N, fu, fy, fx_hat, fy_ref, GV_F32_B, GV_F32_A, GV_F32_ZI, GV_F32_H,
-                                GV_F32_SUBSTEPS, GV_F32_W_U, GV_F32_W_D, fbeta, 0.0f, 1200.0f, f_ext, f_work,
-                                f_du, f_next);
+        f32_norm_optimal_update_w(&fm, N, fu, fy, fx_hat, fy_ref, GV_F32_B, GV_F32_A, GV_F32_ZI, GV_F32_H,
+                                  GV_F32_SUBSTEPS, GV_F32_W_U, GV_F32_W_D, sqw, fbeta, 0.0f, 1200.0f, f_ext,
+                                  f_work, f_du, f_next);
         bench_end();
     }
 #else
-#error "BENCH_LAW must be 1..4"
+#error "BENCH_LAW must be 1..5"
 #endif
     semihost_write0("stack_bytes ");
     put_u((unsigned long)stack_high_water());

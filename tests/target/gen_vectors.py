@@ -116,7 +116,71 @@ def header() -> str:
                         PLEAD_LEAD, coef, 0, 1200 << 16)
     out.append(_array("int32_t", "GV_PLEAD_OUT", plead))
     out.append(f32_header())
+    out.append(WIRING)
     return "".join(out)
+
+
+#: how the vectors fill the kernels' caller-owned structs, written once for every
+#: program that includes the header (the golden runner, the target bench)
+WIRING = """
+#include "f32_norm_optimal.h"
+#include "q_kernels.h"
+/* the fixed-point model, observer gain table and initial observer state of the vectors */
+static inline void gv_qmodel(QModel *m)
+{
+    const int32_t *t = GV_TABLES;
+    m->h = t;
+    m->dh = t + GV_MODEL_N;
+    m->P_f = t + 2 * GV_MODEL_N;
+    m->T_sd_s = t + 3 * GV_MODEL_N;
+    m->T_sd_e = t + 4 * GV_MODEL_N;
+    m->T_g_s = t + 5 * GV_MODEL_N;
+    m->T_g_e = t + 6 * GV_MODEL_N;
+    m->n = GV_MODEL_N;
+    m->s = GV_SHIFT;
+    m->P_s = GV_P_S;
+    m->P_t = GV_P_T;
+    m->a22 = GV_A22;
+    m->bP = GV_BP;
+    m->c0 = GV_C0;
+    m->g = GV_G;
+}
+static inline void gv_qgain(QGain *K)
+{
+    K->mant = GV_GAIN_MANT;
+    K->expo = GV_GAIN_EXPO;
+    K->M = GV_GAIN_M;
+    K->idx_scale = GV_IDX_SCALE;
+    K->idx_q = GV_IDX_Q;
+}
+static inline void gv_qobs_state(QObsState *st)
+{
+    st->x1 = 0;
+    st->x2 = 0;
+    st->hstep = GV_HSTEP;
+    st->x1_max = GV_X1_MAX;
+    st->x2_max = GV_X2_MAX;
+    st->substeps = GV_SUBSTEPS;
+}
+/* the float32 model of the norm-optimal case */
+static inline void gv_f32_model(F32Model *m)
+{
+    m->F0 = GV_F32_T_F0;
+    m->dF0 = GV_F32_T_DF0;
+    m->c = GV_F32_T_C;
+    m->dc = GV_F32_T_DC;
+    m->dh = GV_F32_T_DH;
+    m->n = GV_F32_TABLE_N;
+    m->inv_step = GV_F32_INV_STEP;
+    m->k2 = GV_F32_K2;
+    m->inv_A_p = GV_F32_INV_A_P;
+    m->P_s = GV_F32_P_S;
+    m->P_t = GV_F32_P_T;
+    m->A_s_cs = GV_F32_A_S_CS;
+    m->k_s_cs = GV_F32_K_S_CS;
+    m->g = GV_F32_G;
+}
+"""
 
 
 #: the float32 norm-optimal case: weights, step, Q-filter cutoff (the [norm_optimal] defaults' order of size)
@@ -136,13 +200,15 @@ def _f32_array(name: str, values) -> str:
 
 
 def f32_header() -> str:
-    """The float32 norm-optimal update on the golden trial: inputs as exact
-    hexadecimal float literals, and the bit patterns of the Python package's
-    build of the same C kernel (f32_norm_optimal.c) as the expected output, so
-    the host runner and the Cortex-M4F reproduce build (a) bit for bit."""
+    """The float32 norm-optimal update on the golden trial, unweighted and with
+    robust-norm-optimal's error weight: inputs as exact hexadecimal float
+    literals, and the bit patterns of the Python package's build of the same C
+    kernel (f32_norm_optimal.c) as the expected output, so the host runner and
+    the Cortex-M4F reproduce build (a) bit for bit."""
     from clutch_model.model import ClutchModel
     from clutch_model.params import NOMINAL
-    from ilc_core.laws.norm_optimal import NormOptimalLaw, f32_table_values
+    from clutch_ilc.config.learning_settings import RobustNormOptimalSettings
+    from ilc_core.laws.norm_optimal import NormOptimalLaw, end_weight, f32_table_values
     from ilc_core.reference import build_reference
 
     case = F32_CASE
@@ -157,6 +223,16 @@ def f32_header() -> str:
                          qfilter=QFilterSettings(cutoff_hz=case["cutoff_hz"]), kernel="f32")
     out = law.update_arrays(u, y, x_hat, beta=case["beta"]).astype(np.float32)
     du = law.last_step.astype(np.float32)
+    # robust-norm-optimal: the same update with the shipped law's error weight
+    # (the [robust_norm_optimal] defaults), passed to the kernel as float32 sqrt(q)
+    rs = RobustNormOptimalSettings()
+    q = end_weight(n, rs.end_weight, rs.end_weight_ticks)
+    law_w = NormOptimalLaw(NOMINAL, ref, case["Ts"], w_u=case["w_u"], w_d=case["w_d"], substeps=case["substeps"],
+                           qfilter=QFilterSettings(cutoff_hz=case["cutoff_hz"]), kernel="f32", error_weight=q)
+    out_w = law_w.update_arrays(u, y, x_hat, beta=case["beta"]).astype(np.float32)
+    du_w = law_w.last_step.astype(np.float32)
+    if np.array_equal(out_w, out):
+        raise ValueError("the weighted case equals the unweighted one: it would test nothing")
     v = f32_table_values(NOMINAL)
     t, c = v["tables"], v["consts"]
     lines = [f"#define GV_F32_N {n}\n#define GV_F32_TABLE_N {t['F0'].shape[0]}\n",
@@ -172,6 +248,9 @@ def f32_header() -> str:
         lines.append("GV_STIMULUS " + _f32_array(f"GV_F32_{k}", val))
     lines.append(_array("uint32_t", "GV_F32_OUT_BITS", out.view(np.uint32).astype(np.int64)))
     lines.append(_array("uint32_t", "GV_F32_DU_BITS", du.view(np.uint32).astype(np.int64)))
+    lines.append(_f32_array("GV_F32_SQW", np.sqrt(q)))
+    lines.append(_array("uint32_t", "GV_F32W_OUT_BITS", out_w.view(np.uint32).astype(np.int64)))
+    lines.append(_array("uint32_t", "GV_F32W_DU_BITS", du_w.view(np.uint32).astype(np.int64)))
     return "#define GV_HAVE_F32 1\n" + "".join(lines)
 
 

@@ -1,7 +1,8 @@
 /* Standalone golden-vector runner: the fixed-point kernels of ilc_core/csrc
  * against the committed vectors of tests/golden/ (as a generated header,
- * golden_vectors.h), bit for bit, and the float32 norm-optimal update with the
- * bit patterns of the Python package's build of the same source.  The same file is built for the host
+ * golden_vectors.h), bit for bit, and the float32 norm-optimal update (also with
+ * robust-norm-optimal's error weight) with the bit patterns of the Python
+ * package's build of the same source.  The same file is built for the host
  * (gcc -std=c99 -pedantic, with and without sanitizers) and for the
  * Cortex-M4F (target/mps2_an386, run under QEMU); tests/target/test_target.py
  * drives both.  Output: one line per group ("ok <group> <checks>" or the first
@@ -11,10 +12,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "f32_norm_optimal.h"
-#include "golden_vectors.h"
+#include "golden_vectors.h"   /* and, after the vectors, f32_norm_optimal.h and q_kernels.h */
 #include "q_fixed.h"
-#include "q_kernels.h"
 #include "runner_io.h"
 
 static long n_checks, n_fail;
@@ -104,28 +103,6 @@ static void run_primitives(void)
     group_done("primitives", c0, f0);
 }
 
-static QModel golden_model(void)
-{
-    QModel m;
-    const int32_t *t = GV_TABLES;
-    m.h = t;
-    m.dh = t + GV_MODEL_N;
-    m.P_f = t + 2 * GV_MODEL_N;
-    m.T_sd_s = t + 3 * GV_MODEL_N;
-    m.T_sd_e = t + 4 * GV_MODEL_N;
-    m.T_g_s = t + 5 * GV_MODEL_N;
-    m.T_g_e = t + 6 * GV_MODEL_N;
-    m.n = GV_MODEL_N;
-    m.s = GV_SHIFT;
-    m.P_s = GV_P_S;
-    m.P_t = GV_P_T;
-    m.a22 = GV_A22;
-    m.bP = GV_BP;
-    m.c0 = GV_C0;
-    m.g = GV_G;
-    return m;
-}
-
 static void run_flow(const QModel *m)
 {
     long c0 = n_checks, f0 = n_fail, k;
@@ -149,17 +126,8 @@ static void run_observer(const QModel *m)
     long c0 = n_checks, f0 = n_fail, k;
     QGain K;
     QObsState st;
-    K.mant = GV_GAIN_MANT;
-    K.expo = GV_GAIN_EXPO;
-    K.M = GV_GAIN_M;
-    K.idx_scale = GV_IDX_SCALE;
-    K.idx_q = GV_IDX_Q;
-    st.x1 = 0;
-    st.x2 = 0;
-    st.hstep = GV_HSTEP;
-    st.x1_max = GV_X1_MAX;
-    st.x2_max = GV_X2_MAX;
-    st.substeps = GV_SUBSTEPS;
+    gv_qgain(&K);
+    gv_qobs_state(&st);
     for (k = 0; k < GV_OBS_N; k++) {
         obs_u[k] = GV_OBS_IO[4 * k];
         obs_y[k] = GV_OBS_IO[4 * k + 1];
@@ -216,42 +184,36 @@ static uint32_t bits(float v)
     return pun.u;
 }
 
-static void run_norm_optimal_f32(void)
+/* the float32 norm-optimal update, unweighted (sqw NULL) and with
+ * robust-norm-optimal's error weight: the same bit patterns as the Python build */
+static void run_norm_optimal_f32(const char *group, const char *out_label, const char *du_label,
+                                 const float *sqw, const uint32_t *out_bits, const uint32_t *du_bits)
 {
     long c0 = n_checks, f0 = n_fail, k;
     F32Model m;
-    m.F0 = GV_F32_T_F0;
-    m.dF0 = GV_F32_T_DF0;
-    m.c = GV_F32_T_C;
-    m.dc = GV_F32_T_DC;
-    m.dh = GV_F32_T_DH;
-    m.n = GV_F32_TABLE_N;
-    m.inv_step = GV_F32_INV_STEP;
-    m.k2 = GV_F32_K2;
-    m.inv_A_p = GV_F32_INV_A_P;
-    m.P_s = GV_F32_P_S;
-    m.P_t = GV_F32_P_T;
-    m.A_s_cs = GV_F32_A_S_CS;
-    m.k_s_cs = GV_F32_K_S_CS;
-    m.g = GV_F32_G;
-    f32_norm_optimal_update(&m, GV_F32_N, GV_F32_U, GV_F32_Y, GV_F32_XHAT, GV_F32_YREF, GV_F32_B, GV_F32_A,
-                            GV_F32_ZI, GV_F32_H, GV_F32_SUBSTEPS, GV_F32_W_U, GV_F32_W_D, GV_F32_BETA,
-                            0.0f, 1200.0f, f32_ext, f32_work, f32_du, f32_out);
+    gv_f32_model(&m);
+    f32_norm_optimal_update_w(&m, GV_F32_N, GV_F32_U, GV_F32_Y, GV_F32_XHAT, GV_F32_YREF, GV_F32_B, GV_F32_A,
+                              GV_F32_ZI, GV_F32_H, GV_F32_SUBSTEPS, GV_F32_W_U, GV_F32_W_D, sqw, GV_F32_BETA,
+                              0.0f, 1200.0f, f32_ext, f32_work, f32_du, f32_out);
     for (k = 0; k < GV_F32_N; k++) {
-        check("norm_optimal_f32.out", k, bits(f32_out[k]), GV_F32_OUT_BITS[k]);
-        check("norm_optimal_f32.du", k, bits(f32_du[k]), GV_F32_DU_BITS[k]);
+        check(out_label, k, bits(f32_out[k]), out_bits[k]);
+        check(du_label, k, bits(f32_du[k]), du_bits[k]);
     }
-    group_done("norm_optimal_f32", c0, f0);
+    group_done(group, c0, f0);
 }
 
 int main(void)
 {
-    QModel m = golden_model();
+    QModel m;
+    gv_qmodel(&m);
     run_primitives();
     run_flow(&m);
     run_observer(&m);
     run_laws(&m);
-    run_norm_optimal_f32();
+    run_norm_optimal_f32("norm_optimal_f32", "norm_optimal_f32.out", "norm_optimal_f32.du", NULL,
+                         GV_F32_OUT_BITS, GV_F32_DU_BITS);
+    run_norm_optimal_f32("robust_norm_optimal_f32", "robust_norm_optimal_f32.out", "robust_norm_optimal_f32.du",
+                         GV_F32_SQW, GV_F32W_OUT_BITS, GV_F32W_DU_BITS);
     runner_write(n_fail == 0 ? "golden: PASS " : "golden: FAIL ");
     put_i64(n_fail == 0 ? n_checks : n_fail);
     runner_write("\n");

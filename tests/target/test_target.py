@@ -19,6 +19,7 @@ import subprocess
 import pytest
 
 from clutch_ilc import bench_target as bt
+from tests.conftest import require_tools
 
 RUNNER_SOURCES = ([bt.RUNNERS / "golden_runner.c"] + [bt.CSRC / s for s in bt.FIXED_SOURCES]
                   + [bt.CSRC / s for s in bt.FLOAT_SOURCES])
@@ -27,25 +28,13 @@ INCLUDES = [bt.CSRC, bt.RUNNERS]
 
 @pytest.fixture(scope="session")
 def toolchain():
-    missing = bt.missing_tools()
-    if missing:
-        msg = f"{bt.INSTALL_HINT} (missing: {', '.join(missing)})"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
+    require_tools(bt.missing_tools(), bt.INSTALL_HINT)
 
 
 @pytest.fixture(scope="session")
-def vectors(toolchain, tmp_path_factory):
-    """The golden vectors as a C header (build/target/vectors/golden_vectors.h)."""
-    from tests.target import gen_vectors
-
-    text = gen_vectors.header()
-    d = bt.CACHE / "vectors" / bt._digest([], [text])
-    d.mkdir(parents=True, exist_ok=True)
-    if not (d / "golden_vectors.h").exists():
-        (d / "golden_vectors.h").write_text(text)
-    return d
+def vectors(toolchain):
+    """The golden vectors as a C header, in the build cache the target bench uses too."""
+    return bt.golden_vectors_header()
 
 
 def _expect_pass(res: subprocess.CompletedProcess, where: str):
@@ -53,7 +42,7 @@ def _expect_pass(res: subprocess.CompletedProcess, where: str):
     assert res.returncode == 0, f"{where}: exit {res.returncode}\n{out}\n{res.stderr}"
     groups = re.findall(r"^ok (\w+) (\d+)$", out, re.M)
     assert [g for g, _ in groups] == ["primitives", "flow", "observer", "proposed", "conventional", "plead",
-                                    "norm_optimal_f32"], out
+                                    "norm_optimal_f32", "robust_norm_optimal_f32"], out
     m = re.search(r"^golden: PASS (\d+)$", out, re.M)
     assert m and int(m.group(1)) == sum(int(n) for _, n in groups) > 7000, out
 
