@@ -24,15 +24,18 @@ def test_target_kernel_maps_to_the_targets_arithmetic():
 
 
 @pytest.mark.slow
-def test_norm_optimal_on_the_target_follows_float64_over_300_trials():
-    """SPEC plant, seed 0 (measured: converged 0.9406 vs 0.9408 N m, trial 10
-    2.40445 vs 2.40442 N m): converged max error within 0.05 N m, the max
-    error at trial 10 within 5 %."""
+@pytest.mark.parametrize("method", ["norm-optimal", "robust-norm-optimal"])
+def test_norm_optimal_on_the_target_follows_float64_over_300_trials(method):
+    """SPEC plant, seed 0, for norm-optimal and robust-norm-optimal:
+    converged max error within 0.05 N m, the max error at trial 10 within 5 %
+    (measured, f64 vs target: norm-optimal converged 0.9406 vs 0.9408 N m,
+    trial 10 2.40446 vs 2.40442; robust-norm-optimal 1.2169 vs 1.2169, 1.66658
+    vs 1.66659)."""
     cfg = load_config()
     assert cfg.noise.seed == 0
     runs = {}
     for kernel in ("f64", "target"):
-        s = build_method(cfg, "norm-optimal", kernel=kernel)
+        s = build_method(cfg, method, kernel=kernel)
         runs[kernel] = run_learning(make_plant(cfg), s.observer, s.law, s.reference.torque,
                                     s.reference.piston_position, s.u0, 300)
     f64, tgt = runs["f64"].max_error_nm, runs["target"].max_error_nm
