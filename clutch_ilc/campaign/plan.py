@@ -17,7 +17,7 @@ from firmware_sim.settings import VARIANT_FACTORS, plant_variant
 
 from clutch_ilc.config.loader import Config
 from clutch_ilc.errors import ConfigError
-from clutch_ilc.learning.methods import METHODS, check_methods
+from clutch_ilc.learning.methods import METHODS, RUN_KERNELS, check_methods
 
 #: bump when the meaning of a row changes, so old journal rows are not reused
 ROW_VERSION = 1
@@ -79,8 +79,8 @@ class CampaignSpec:
             raise SettingError("methods", "a method is listed twice")
         if not _is_int(self.iterations) or self.iterations < 1:
             raise SettingError("iterations", "must be an integer >= 1", self.iterations)
-        if self.kernel not in ("f64", "q"):
-            raise SettingError("kernel", "must be 'f64' or 'q'", self.kernel)
+        if self.kernel not in RUN_KERNELS:
+            raise SettingError("kernel", f"must be one of {', '.join(RUN_KERNELS)}", self.kernel)
         if not _is_int(self.campaign_seed) or self.campaign_seed < 0:
             raise SettingError("campaign_seed", "must be an integer >= 0", self.campaign_seed)
         if isinstance(self.spread, bool) or not isinstance(self.spread, (int, float)) \

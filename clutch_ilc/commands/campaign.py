@@ -9,7 +9,7 @@ from pathlib import Path
 from clutch_ilc.errors import ConfigError
 
 from clutch_ilc.config.loader import load_config
-from clutch_ilc.learning.methods import METHODS
+from clutch_ilc.learning.methods import METHODS, RUN_KERNELS
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -63,8 +63,9 @@ def add_subparser(sub) -> None:
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="TOML file overriding any subset of the default configuration; its [plant] is "
                         "the centre of the scatter")
-    p.add_argument("--kernel", choices=("f64", "q"), default="f64",
-                   help="controller kernels, as for learn (default: f64)")
+    p.add_argument("--kernel", choices=RUN_KERNELS, default="f64",
+                   help="controller kernels, as for learn: f64, q (fixed point) or target (the "
+                        "Cortex-M4F's arithmetic: fixed point, norm-optimal in float32) (default: f64)")
     p.add_argument("--out", type=Path, default=Path("runs/campaign"), metavar="DIR",
                    help="output folder, also the resume point (default: runs/campaign)")
     p.add_argument("--scheduler", metavar="ADDRESS",

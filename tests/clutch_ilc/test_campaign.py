@@ -152,7 +152,8 @@ def test_plan_keys_and_hash(base):
     (dict(methods=("nope",)), "methods", "methods: unknown method"),
     (dict(iterations=0), "iterations", "iterations 0: must"), (dict(spread=1.5), "spread", "spread 1.5: must"),
     (dict(seeds=(1, 1)), "seeds", "seeds: a seed is listed twice"),
-    (dict(campaign_seed=-1), "campaign_seed", "campaign_seed -1: must")])
+    (dict(campaign_seed=-1), "campaign_seed", "campaign_seed -1: must"),
+    (dict(kernel="f32"), "kernel", "must be one of f64, q, target")])
 def test_spec_refuses_bad_values_naming_the_setting(kw, setting, word):
     with pytest.raises(ConfigError, match=word) as info:
         _spec(**kw).validate()
@@ -419,6 +420,29 @@ def test_cli_outputs_and_a_row_reruns_alone_with_learn(small_toml, tmp_path, cap
     assert alone["monotonic"] == row["monotonic"]
     for k in ("trials_to_5nm", "trials_to_2nm", "max_error_at_10", "input_roughness"):
         assert alone[k] == row[k]
+
+
+def test_a_target_kernel_campaign_row_reruns_alone_with_learn(small_toml, tmp_path, capsys):
+    """--kernel target reaches the runs: norm-optimal's rows are the float32
+    kernel's (a learn --kernel target of the row gives them to the last digit,
+    and they are not the float64 run's)."""
+    rows = {}
+    for kernel in ("f64", "target"):
+        out = tmp_path / kernel
+        rc = main(["campaign", "--variants", "1", "--seeds", "0", "--methods", "norm-optimal", "--iterations", "4",
+                   "--config", str(small_toml), "--out", str(out), "--workers", "0", "--no-plots",
+                   "--kernel", kernel])
+        assert rc == 0, capsys.readouterr().err
+        (rows[kernel],) = read_rows(out)
+    row = rows["target"]
+    assert row["kernel"] == "target" and row["status"] == "ok"
+    assert row["max_error_nm_per_trial"] != rows["f64"]["max_error_nm_per_trial"]
+    argv = rerun_argv(tmp_path / "target" / row["config_file"], row["seed"], row["method"], row["kernel"])
+    assert argv[-2:] == ["--kernel", "target"]
+    rc = main([*argv[1:], "--out", str(tmp_path / "alone"), "--no-plots", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    alone = json.loads((tmp_path / "alone" / "summary.json").read_text())["methods"]["norm-optimal"]
+    assert alone["max_error_nm"] == row["max_error_nm_per_trial"]
 
 
 def test_config_toml_records_the_iterations_the_campaign_ran(small_toml, tmp_path, capsys):
