@@ -190,7 +190,7 @@ def _norm_optimal_update_us(cfg, ref, current, torque, x_hat) -> dict:
 
 @benchmark("campaign_runs_per_s")
 def campaign_runs_per_s() -> dict:
-    """Campaign throughput (issue 10): learning runs per second on a
+    """Campaign throughput: learning runs per second on a
     LocalCluster of 1 and of 2 worker processes ("1", "2"; "speedup" = 2 / 1),
     8 runs of the proposed law on plant variants 0-7 (SPEC §9), 100 trials
     each, default configuration; timed from submission to the last row,

@@ -2,7 +2,7 @@
 
 Layout of an output folder:
 
-    summary.json            per-method metrics (shape fixed by issue 4)
+    summary.json            per-method metrics (its shape is a contract: tests/clutch_ilc/test_learning.py)
     config.toml             the effective configuration
     run.json                command line, methods, seed, versions, wall time
     <method>/metrics.csv    iteration, rmse_nm, max_error_nm (+ diagnostics)

@@ -1,4 +1,4 @@
-/* The TCU application (issue 16): the node of docs/bus.md "The TCU node" in
+/* The TCU application: the node of docs/bus.md "The TCU node" in
  * lockstep, with the observer, the learning update between trials and the
  * stored input that survives a restart.  Single-threaded and non-blocking:
  * the platform's main loop calls tcu_app_poll() as often as it can; the
