@@ -1,13 +1,29 @@
 """Fixtures shared by the test packages: the default configuration, the shared
-reference and observer, fresh virtual-bus channels, and a TCU + ECU node pair
-on one in-process channel (tests/system, tests/firmware_sim)."""
+reference and observer, fresh virtual-bus channels, a TCU + ECU node pair
+on one in-process channel (tests/system, tests/firmware_sim), and the rule for
+tests that need an external tool (the ARM toolchain, QEMU)."""
 from __future__ import annotations
 
 import itertools
+import os
 
 import pytest
 
 _channels = itertools.count()
+
+
+def in_ci() -> bool:
+    """True under CI (CI=true, 1 or yes), where a missing tool is a failure, not a skip."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+def require_tools(missing, hint: str) -> None:
+    """Skip (fail in CI) with one line naming `hint` and the missing tools, if any."""
+    if missing:
+        msg = f"{hint} (missing: {', '.join(missing)})"
+        if in_ci():
+            pytest.fail(msg)
+        pytest.skip(msg)
 
 
 def fresh_channel(prefix: str = "test") -> str:

@@ -19,6 +19,8 @@ from can_bridge import (
     bus_load, crc8_autosar, e2e_crc, frame_bits_worst_case,
 )
 
+from tests.outside_node import crc8_autosar as crc8_bitwise  # the bitwise CRC of SPEC §8.2, not ours
+
 # E2E Data IDs and IDs as written in dbc/clutch.dbc
 DATA_ID = {"TCU_TrialCtrl": 0xC100, "TCU_ClutchCmd": 0xC101, "ECU_ClutchMeas": 0xC110,
            "ECU_Status": 0xC120}
@@ -26,16 +28,6 @@ FRAME_ID = {"TCU_TrialCtrl": 0x100, "TCU_ClutchCmd": 0x101, "ECU_ClutchMeas": 0x
             "ECU_BenchTruth": 0x111, "ECU_Status": 0x120}
 LENGTH = {"TCU_TrialCtrl": 6, "TCU_ClutchCmd": 4, "ECU_ClutchMeas": 4, "ECU_BenchTruth": 4,
           "ECU_Status": 7}
-
-
-def crc8_bitwise(data: bytes) -> int:
-    """CRC-8/AUTOSAR the long way: poly 0x2F, init 0xFF, MSB first, final XOR 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def protect(name: str, body: int) -> bytes:

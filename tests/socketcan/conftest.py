@@ -22,16 +22,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import in_ci
+
 from .nodes import CHANNEL, REFERENCE_ENV, REPO, run_references
 
 MARK = "socketcan"
 RECIPE = f"sudo ip link add dev {CHANNEL} type vcan && sudo ip link set up {CHANNEL}"
 NUMBERS = pytest.StashKey[dict]()
 GUEST = pytest.StashKey[object]()
-
-
-def in_ci() -> bool:
-    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 
 
 def load_vm():

@@ -14,11 +14,10 @@ import signal
 import time
 from pathlib import Path
 
-import can
-import cantools
+from tests.outside_node import DBC, OutsideNode  # noqa: F401  (the vcan0 tests' outside node)
+
 
 REPO = Path(__file__).resolve().parents[2]
-DBC = REPO / "dbc" / "clutch.dbc"
 CHANNEL = os.environ.get("CLUTCH_SOCKETCAN_CHANNEL", "vcan0")
 #: the 5 lockstep trials every run of the comparison makes (seed 0, the shipped configuration)
 LEARN = ["learn", "--iterations", "5", "--seed", "0", "--no-plots", "--quiet"]
@@ -116,63 +115,3 @@ class EcuProcess:
         text = self.err.read_text()
         assert code == 0 and "Traceback" not in text, f"clutch-ilc ecu exited {code}: {text}"
         return text
-
-
-# ---- a node from the DBC alone (SPEC §8.2), as in tests of the virtual bus -----------------------
-def crc8_autosar(data: bytes) -> int:
-    """CRC-8/AUTOSAR (poly 0x2F, init and xor-out 0xFF), bit by bit."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-class OutsideNode:
-    """Frames of dbc/clutch.dbc with the E2E of SPEC §8.2, from cantools and python-can only."""
-
-    def __init__(self, bus: can.BusABC):
-        self.bus = bus
-        self.db = cantools.database.load_file(str(DBC), strict=True)
-        self.counter: dict[str, int] = {}
-
-    def _e2e(self, msg, data: bytearray) -> bytearray:
-        crc = next(s for s in msg.signals if s.name.endswith("_CRC"))
-        i = crc.start // 8
-        did = int(msg.dbc.attributes["E2E_DataID"].value)
-        data[i] = crc8_autosar(bytes([did & 0xFF, did >> 8]) + bytes(data[:i] + data[i + 1:]))
-        return data
-
-    def frame(self, name: str, *, bad_crc: bool = False, **signals) -> can.Message:
-        msg = self.db.get_message_by_name(name)
-        c = self.counter.get(name, -1) + 1 & 0xF
-        self.counter[name] = c
-        signals[next(s.name for s in msg.signals if s.name.endswith("_Counter"))] = c
-        signals[next(s.name for s in msg.signals if s.name.endswith("_CRC"))] = 0
-        data = self._e2e(msg, bytearray(msg.encode(signals)))
-        if bad_crc:
-            i = next(s for s in msg.signals if s.name.endswith("_CRC")).start // 8
-            data[i] ^= 0x5A
-        return can.Message(arbitration_id=msg.frame_id, data=bytes(data), is_extended_id=False)
-
-    def send(self, name: str, **kw) -> None:
-        self.bus.send(self.frame(name, **kw))
-
-    def wait_for(self, name: str, timeout_s: float = 10.0, **want):
-        """The next `name` frame whose decoded signals include `want`, or None."""
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            raw = self.bus.recv(left)
-            if raw is None or raw.is_error_frame or raw.is_remote_frame:
-                continue
-            try:
-                msg = self.db.get_message_by_frame_id(raw.arbitration_id)
-            except KeyError:
-                continue
-            if msg.name != name:
-                continue
-            values = msg.decode(bytes(raw.data), decode_choices=True)
-            if all(str(values[k]) == str(v) for k, v in want.items()):
-                return values
-        return None

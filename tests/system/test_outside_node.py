@@ -1,93 +1,18 @@
 """Interoperability: nodes written from dbc/clutch.dbc and SPEC §8 alone.
 
-`OutsideTcu` and `OutsideEcu` use only cantools, python-can and the DBC (and a
-bitwise CRC-8/AUTOSAR written here from SPEC §8.2), nothing of can_bridge:
-they are what somebody else's node would be.  Our ECU serves the outside TCU,
-and our TCU drives the outside ECU."""
+The outside TCU (`tests.outside_node.OutsideNode`) and `OutsideEcu` use only
+cantools, python-can and the DBC (and a bitwise CRC-8/AUTOSAR written from
+SPEC §8.2), nothing of can_bridge: they are what somebody else's node would be.
+Our ECU serves the outside TCU, and our TCU drives the outside ECU."""
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import can
-import cantools
 import numpy as np
 import pytest
 
-DBC = Path(__file__).parents[2] / "dbc" / "clutch.dbc"
-PROTECTED = ("TCU_ClutchCmd", "ECU_ClutchMeas", "TCU_TrialCtrl", "ECU_Status")
-
-
-def crc8_autosar(data: bytes) -> int:
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-class OutsideNode:
-    """E2E per SPEC §8.2, read off the DBC: Data ID attribute, CRC byte, 4-bit counter."""
-
-    def __init__(self, bus):
-        self.bus = bus
-        self.db = cantools.database.load_file(str(DBC), strict=True)
-        self.tx_counter = {}
-        self.rx_counter = {}
-        self.errors = []
-
-    def _crc_byte(self, msg) -> int:
-        crc = next(s for s in msg.signals if s.name.endswith("_CRC"))
-        assert crc.length == 8 and crc.start % 8 == 0 and crc.byte_order == "little_endian"
-        return crc.start // 8
-
-    def tick_modulus(self, name) -> int:
-        sig = next(s for s in self.db.get_message_by_name(name).signals if s.name.endswith("_Tick"))
-        return 1 << sig.length
-
-    def _data_id(self, msg) -> int:
-        return int(msg.dbc.attributes["E2E_DataID"].value)
-
-    def send(self, name, **signals):
-        msg = self.db.get_message_by_name(name)
-        for s in msg.signals:
-            if s.name.endswith("_Tick"):
-                signals[s.name] = signals[s.name] % (1 << s.length)
-        if name in PROTECTED:
-            c = self.tx_counter.get(name, -1) + 1 & 0xF
-            self.tx_counter[name] = c
-            signals[next(s.name for s in msg.signals if s.name.endswith("_Counter"))] = c
-            signals[next(s.name for s in msg.signals if s.name.endswith("_CRC"))] = 0
-            data = bytearray(msg.encode(signals))
-            i = self._crc_byte(msg)
-            did = self._data_id(msg)
-            data[i] = crc8_autosar(bytes([did & 0xFF, did >> 8]) + bytes(data[:i] + data[i + 1:]))
-        else:
-            data = msg.encode(signals)
-        self.bus.send(can.Message(arbitration_id=msg.frame_id, data=bytes(data), is_extended_id=False))
-
-    def recv(self, timeout=2.0):
-        raw = self.bus.recv(timeout)
-        if raw is None:
-            return None, None
-        try:
-            msg = self.db.get_message_by_frame_id(raw.arbitration_id)
-        except KeyError:
-            return None, None
-        data = bytes(raw.data)
-        values = msg.decode(data)
-        if msg.name in PROTECTED:
-            i = self._crc_byte(msg)
-            did = self._data_id(msg)
-            if data[i] != crc8_autosar(bytes([did & 0xFF, did >> 8]) + data[:i] + data[i + 1:]):
-                self.errors.append(f"{msg.name}: bad CRC")
-            counter = values[next(s.name for s in msg.signals if s.name.endswith("_Counter"))]
-            last = self.rx_counter.get(msg.name)
-            if last is not None and counter != (last + 1) % 16:
-                self.errors.append(f"{msg.name}: counter {last} -> {counter}")
-            self.rx_counter[msg.name] = counter
-        return msg.name, values
+from tests.outside_node import OutsideNode
 
 
 @pytest.fixture

@@ -3,20 +3,14 @@ SIL build and the probes; arm-none-eabi-gcc and qemu-system-arm for PIL,
 installed by `make test` as in tests/target) and the shared host run."""
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from clutch_ilc.tcu import firmware as fw
+from tests.conftest import require_tools
 
 
 def _need(kind: str):
-    missing = fw.missing_tools(kind)
-    if missing:
-        msg = f"{fw.INSTALL_HINT} (missing: {', '.join(missing)})"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
+    require_tools(fw.missing_tools(kind), fw.INSTALL_HINT)
 
 
 @pytest.fixture(scope="session")
