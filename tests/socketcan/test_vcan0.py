@@ -432,3 +432,14 @@ def test_realtime_on_vcan0_reports_jitter_and_deadline_misses(ecu, numbers):
             f"{timing['missing_samples']} in the kept trials; receive-buffer drops TCU {tcu_drops}, "
             f"ECU {ecu_side['rx_drops']}" + (" [QEMU TCG: an emulated CPU, not a real kernel's timing]"
                                               if emulated else ""))
+
+
+def test_the_vm_has_no_network_device_but_can():
+    """Nothing the VM does reaches beyond this machine: its only network
+    devices are CAN (ARPHRD_CAN 280) and the loopback (772); qemu runs it with
+    `-nic none` (scripts/vcan_vm/vm.py)."""
+    if not os.environ.get("CLUTCH_SOCKETCAN_VM"):
+        pytest.skip("on a host's own vcan0: this checks the SocketCAN VM")
+    devices = {p.name: int((p / "type").read_text()) for p in Path("/sys/class/net").iterdir()}
+    assert devices.get(CHANNEL) == 280, devices
+    assert {name: kind for name, kind in devices.items() if kind not in (280, 772)} == {}
