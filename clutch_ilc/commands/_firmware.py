@@ -71,6 +71,7 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
     from firmware_sim.ecu_node import EcuNode
 
     from clutch_ilc.tcu import firmware as fw
+    from clutch_ilc.tcu.calibration import write_calibration
     from clutch_ilc.tcu.firmware_session import FirmwareStopped, learn_with_firmware
 
     kind = args.tcu
@@ -83,7 +84,7 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
     started = time.perf_counter()
     kernel = fw.FIRMWARE_KERNEL[method]
     setup = build_method(cfg, method, kernel=kernel)
-    cal = fw.write_calibration(cfg, method, expect_bench_truth=not args.no_bench_truth, setup=setup)
+    cal = write_calibration(cfg, method, expect_bench_truth=not args.no_bench_truth, setup=setup)
     image = fw.build_sil(cal, method) if kind == "sil" else fw.build_pil(cal, method)
     d = out / method
     d.mkdir(parents=True, exist_ok=True)

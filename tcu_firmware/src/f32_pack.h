@@ -9,7 +9,7 @@
  *   10xxxxxx x8               r in [-8192, 8191]        (2 bytes)
  *   110xxxxx x8 x8            r in [-2^20, 2^20 - 1]    (3 bytes)
  *   11100000 b8 b8 b8 b8      bits(t_j) itself, big-endian (5 bytes)
- * Written by clutch_ilc.tcu.firmware.pack_f32_table; the five smooth tables
+ * Written by clutch_ilc.tcu.calibration.pack_f32_table; the five smooth tables
  * of 1024 nodes take about 7.8 KiB instead of 20 KiB. */
 #ifndef TCU_F32_PACK_H
 #define TCU_F32_PACK_H

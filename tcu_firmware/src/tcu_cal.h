@@ -1,7 +1,7 @@
 /* The calibration image: everything the firmware knows of its clutch, its
  * reference and its law, as integers in the Q-formats of
  * ilc_core/csrc/q_kernels.h.  Generated at build time from the run's
- * configuration (clutch_ilc/tcu/firmware.py, calibration()), the same
+ * configuration (clutch_ilc/tcu/calibration.py, calibration()), the same
  * quantisation the host's `--kernel q` applies, so host and target start
  * from the same numbers.  On a production TCU this is the calibration
  * flash sector. */

@@ -17,6 +17,7 @@ from clutch_ilc.config.factory import make_plant
 from clutch_ilc.config.loader import load_config
 from clutch_ilc.learning.loop import run_learning_on
 from clutch_ilc.learning.methods import build_method
+from clutch_ilc.tcu import calibration as tcu_cal
 from clutch_ilc.tcu import firmware as fw
 from clutch_ilc.tcu.firmware_session import LinkWatch, RecordingPlant, learn_with_firmware
 from clutch_ilc.tcu.node import TcuNode
@@ -66,7 +67,7 @@ def firmware(kind, cfg, nvm_dir, method="proposed", *, link=None, kill_at_trial=
              answer_timeout_s=None):
     """(result, info, firmware report) of one firmware process."""
     setup = setup_of(cfg, method)
-    cal = fw.write_calibration(cfg, method, answer_timeout_s=answer_timeout_s, setup=setup)
+    cal = tcu_cal.write_calibration(cfg, method, answer_timeout_s=answer_timeout_s, setup=setup)
     image = fw.build_sil(cal, method) if kind == "sil" else fw.build_pil(cal, method)
     proc = fw.FirmwareProcess(kind, image, nvm_dir, nvm_dir / "tcu.log", icount=kind == "pil")
     clock = MonotonicClock()
@@ -158,7 +159,7 @@ def image_size(kind, cfg, method) -> dict:
 
     if kind != "pil":
         return {}
-    image = fw.build_pil(fw.write_calibration(cfg, method, setup=setup_of(cfg, method)), method)
+    image = fw.build_pil(tcu_cal.write_calibration(cfg, method, setup=setup_of(cfg, method)), method)
     out = subprocess.run(["arm-none-eabi-size", "-A", str(image)], capture_output=True, text=True, check=True).stdout
     sec = {ln.split()[0]: int(ln.split()[1]) for ln in out.splitlines()[2:] if len(ln.split()) >= 3}
     flash = sec.get(".text", 0) + sec.get(".ARM.exidx", 0) + sec.get(".data", 0)

@@ -15,6 +15,7 @@ import pytest
 from can_bridge import Codec, packer
 from can_bridge.e2e import e2e_crc
 from can_bridge.supervision import MessageSupervisor, SupervisionSettings
+from clutch_ilc.tcu import calibration as tcu_cal
 from clutch_ilc.tcu import firmware as fw
 from ilc_core.fixed.tables import quantize
 from tests.system.fuzz_harness import FrameFactory, Layout
@@ -205,11 +206,11 @@ def test_float32_tables_pack_losslessly_and_malformed_streams_are_refused(lib):
     tables += [np.float32(rng.standard_normal(300) * 10.0 ** rng.integers(-30, 30, 300)),
                np.array([0.0, -0.0, 1e30, -1e30, np.inf, -np.inf, 1.0, 1.0, 1.0, 1.5, 3e-40], np.float32)]
     for t in tables:
-        packed = fw.pack_f32_table(t)
+        packed = tcu_cal.pack_f32_table(t)
         used, out = _unpack(lib, packed, t.shape[0])
         assert used == len(packed) and np.array_equal(out.view(np.int32), t.view(np.int32))
     t = tables[0]
-    packed = fw.pack_f32_table(t)
+    packed = tcu_cal.pack_f32_table(t)
     assert len(packed) < 0.5 * t.nbytes                       # the point of it: flash
     assert _unpack(lib, packed[:-1], t.shape[0])[0] == 0      # cut short
     assert _unpack(lib, b"\x01" + packed[5:], t.shape[0])[0] == 0   # a residual before three whole nodes

@@ -73,6 +73,7 @@ def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchai
     <= 64 KiB, stack <= 4 KiB, tick <= 8,400, float32 update <= 20,000,000 instructions)."""
     import subprocess
 
+    from clutch_ilc.tcu import calibration as tcu_cal
     from clutch_ilc.tcu import firmware as fw
 
     cfg = runs.config(2)
@@ -84,7 +85,7 @@ def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchai
     assert report["tick_work_timer"] * 40 / report["ticks"] <= 8_400
     assert 100_000 < report["update_timer"] * 40 <= 20_000_000
     assert 0 < report["stack_bytes"] <= 4096
-    image = fw.build_pil(fw.write_calibration(cfg, method, setup=runs.setup_of(cfg, method)), method)
+    image = fw.build_pil(tcu_cal.write_calibration(cfg, method, setup=runs.setup_of(cfg, method)), method)
     text, data, bss = (int(v) for v in subprocess.run(["arm-none-eabi-size", str(image)], capture_output=True,
                                                       text=True, check=True).stdout.split("\n")[1].split()[:3])
     assert text + data <= 65_536 and data + bss <= 65_536

@@ -140,10 +140,10 @@ def test_robust_calibration_holds_the_weight_the_host_kernel_gets():
     exp(-(N-1-k)/end_weight_ticks), written out here) as float32, the ticks before its tail exactly 1."""
     import re
 
-    from clutch_ilc.tcu import firmware as fw
+    from clutch_ilc.tcu import calibration as tcu_cal
 
     cfg = runs.config(2)
-    text, _ = fw.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
+    text, _ = tcu_cal.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
     s = cfg.robust_norm_optimal
     n = cfg.trial.n_ticks
     k = np.arange(n)
@@ -155,7 +155,7 @@ def test_robust_calibration_holds_the_weight_the_host_kernel_gets():
     assert np.array_equal(want[n - n_tail:], tail) and tail[0] != 1.0
     assert np.all(want[:n - n_tail] == np.float32(1.0))
     assert ".after = NULL" in text      # one schedule before and after contact: no blend in flash
-    plain, _ = fw.calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal"))
+    plain, _ = tcu_cal.calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal"))
     assert "sqw" not in plain and ".after = NO_AFTER" in plain  # norm-optimal's image keeps its layout
 
 
@@ -164,10 +164,10 @@ def test_sil_robust_with_two_schedules_keeps_the_blend(host_cc, tmp_path):
     """robust-norm-optimal whose ramp step falls from trial 2 on (beta_ramp_hold = 1): the image
     carries the blend w_k again and trial 3 (the update after trial 2, fill != ramp) is still
     bit for bit the host's."""
-    from clutch_ilc.tcu import firmware as fw
+    from clutch_ilc.tcu import calibration as tcu_cal
 
     cfg = runs.config(3).with_values("robust_norm_optimal", beta_ramp_hold=1)
-    text, _ = fw.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
+    text, _ = tcu_cal.calibration(cfg, "robust-norm-optimal", setup=runs.setup_of(cfg, "robust-norm-optimal"))
     assert ".after = NO_AFTER" in text
     cur, mx, rmse = runs.host_q(cfg, "robust-norm-optimal")
     res, info, report = runs.firmware("sil", cfg, tmp_path, "robust-norm-optimal")
@@ -190,10 +190,11 @@ def test_an_image_stops_on_a_calibration_of_another_law(host_cc, tmp_path):
     import socket
     import subprocess
 
+    from clutch_ilc.tcu import calibration as tcu_cal
     from clutch_ilc.tcu import firmware as fw
 
     cfg = runs.config(1)
-    image = fw.build_sil(fw.write_calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal")),
+    image = fw.build_sil(tcu_cal.write_calibration(cfg, "norm-optimal", setup=runs.setup_of(cfg, "norm-optimal")),
                          "proposed")
     proc = subprocess.Popen([str(image), "0", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
