@@ -69,6 +69,10 @@ class Codec(Packer, Parser):
         """Signal names of message `name`, in DBC order."""
         return tuple(s.name for s in self._plan(name).signals)
 
+    def value_table(self, name: str, signal: str) -> dict[int, str]:
+        """The VAL_ table of `signal` in message `name`: raw value -> name ({} if it has none)."""
+        return {raw: str(label) for raw, label in self._plan(name).by_name[signal].names.items()}
+
     def length(self, name: str) -> int:
         """Payload length (DLC) of message `name` [byte]."""
         return self._plan(name).length

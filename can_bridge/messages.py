@@ -1,4 +1,4 @@
-"""The names of SPEC §8.1, once: the messages and the value tables of `dbc/clutch.dbc`.
+"""The names of SPEC §8.1, once: the messages, their signals and the value tables of `dbc/clutch.dbc`.
 
 Every node names a message or an enumerated value through this module, never
 by a string of its own.  The enums are `StrEnum`s: a member equals its DBC
@@ -56,4 +56,19 @@ VALUE_TABLES: dict[tuple[str, str], type[StrEnum]] = {
     (Message.TRIAL_CTRL, "TrialCtrl_Request"): TrialRequest,
     (Message.STATUS, "Status_State"): EcuState,
     (Message.STATUS, "Status_Fault"): EcuFault,
+}
+
+
+#: What our two nodes send and read of each message, besides the `*_CRC` and
+#: `*_Counter` signals the codec fills.  Every message is sent by one of our
+#: nodes, which must give every signal the DBC has, so the DBC's signals are
+#: exactly these (plus CRC and counter).  The names are SPEC §8.1's (the two
+#: status counts are ours: SPEC §8.1 allows extra signals).
+SIGNALS: dict[Message, tuple[str, ...]] = {
+    Message.TRIAL_CTRL: ("TrialCtrl_Request", "TrialCtrl_Trial", "TrialCtrl_Ticks"),
+    Message.CLUTCH_CMD: ("ClutchCmd_Current", "ClutchCmd_Tick"),
+    Message.CLUTCH_MEAS: ("ClutchMeas_Torque", "ClutchMeas_Tick"),
+    Message.BENCH_TRUTH: ("Bench_TorqueTrue", "Bench_PistonPos", "Bench_Tick"),
+    Message.STATUS: ("Status_State", "Status_Trial", "Status_Fault", "Status_DeadlineMisses",
+                     "Status_RejectedCmds"),
 }

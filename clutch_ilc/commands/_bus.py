@@ -22,21 +22,6 @@ LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4", ".trc", ".db")
 MF4_INSTALL = ("pip install 'clutch-ilc[mf4]' (in this checkout: .venv/bin/pip install 'python-can[mf4]'), "
                "or log to .blf, .asc, .log or .csv")
 
-#: What our two nodes send and read of each SPEC §8.1 message, besides the
-#: `*_CRC` and `*_Counter` signals the codec fills.  Every message is sent by
-#: one of our nodes, which must give every signal the DBC has, so the DBC's
-#: signals are exactly these (plus CRC and counter).  The names are fixed by
-#: SPEC §8.1 (the two status counts are ours, SPEC §8.1 allows extra signals).
-NODE_SIGNALS = {
-    "TCU_TrialCtrl": ("TrialCtrl_Request", "TrialCtrl_Trial", "TrialCtrl_Ticks"),
-    "TCU_ClutchCmd": ("ClutchCmd_Current", "ClutchCmd_Tick"),
-    "ECU_ClutchMeas": ("ClutchMeas_Torque", "ClutchMeas_Tick"),
-    "ECU_BenchTruth": ("Bench_TorqueTrue", "Bench_PistonPos", "Bench_Tick"),
-    "ECU_Status": ("Status_State", "Status_Trial", "Status_Fault", "Status_DeadlineMisses",
-                   "Status_RejectedCmds"),
-}
-
-
 def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("bus (python-can)")
     g.add_argument("--interface", metavar="I",
@@ -126,15 +111,17 @@ def _check_integer_options(cfg: dict, given: dict) -> None:
 def check_dbc() -> None:
     """One line (`can_bridge.errors.DbcError`) if the DBC the nodes load
     (`can_bridge.DBC_PATH`, the checkout's dbc/clutch.dbc) does not load, or
-    lacks a message or signal of `NODE_SIGNALS`, or has a signal in a message
-    our nodes send that they do not know (a renamed one, say)."""
+    lacks a message or signal of `can_bridge.messages.SIGNALS`, or has a signal
+    in a message our nodes send that they do not know (a renamed one, say), or
+    a value table (VAL_) that is not SPEC §8.1's names at their raw values."""
     from can_bridge import Codec
     from can_bridge.errors import DbcError
+    from can_bridge.messages import SIGNALS, VALUE_TABLES
 
     codec = Codec()  # DbcError (one line, naming the file) if it does not load
     where = codec.dbc_path
     names = set(codec.message_names)
-    for message, needed in NODE_SIGNALS.items():
+    for message, needed in SIGNALS.items():
         if message not in names:
             raise DbcError(f"{where}: no message {message} (the DBC has {', '.join(codec.message_names)}); "
                            f"the nodes use the message and signal names of SPEC §8.1")
@@ -147,6 +134,13 @@ def check_dbc() -> None:
                 f"unknown signal {', '.join(unknown)}" if unknown else "")))
             raise DbcError(f"{where}: {message}: {problem} (the nodes send and read {', '.join(needed)}, "
                            f"the names of SPEC §8.1)")
+    for (message, signal), enum in VALUE_TABLES.items():
+        have = codec.value_table(message, signal)
+        want = {raw: member.value for raw, member in enumerate(enum)}
+        if have != want:
+            text = lambda t: " ".join(f'{raw} "{name}"' for raw, name in sorted(t.items()))  # noqa: E731
+            raise DbcError(f"{where}: {message}.{signal}: value table {text(have) or '(none)'}; the nodes "
+                           f"send and read {text(want)} (SPEC §8.1)")
 
 
 def describe(cfg: dict) -> str:

@@ -6,7 +6,7 @@ import cantools
 import pytest
 
 from can_bridge import DBC_PATH, Codec
-from can_bridge.messages import VALUE_TABLES, EcuFault, EcuState, Message, TrialRequest
+from can_bridge.messages import SIGNALS, VALUE_TABLES, EcuFault, EcuState, Message, TrialRequest
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +18,17 @@ def test_message_names_are_the_dbcs_and_the_specs(db):
     assert {m.value for m in Message} == {m.name for m in db.messages}
     assert {m.value for m in Message} == {"TCU_ClutchCmd", "ECU_ClutchMeas", "ECU_BenchTruth",
                                           "TCU_TrialCtrl", "ECU_Status"}
+
+
+def test_the_signals_are_the_dbcs_but_crc_and_counter(db):
+    assert set(SIGNALS) == set(Message)
+    for message, names in SIGNALS.items():
+        dbc = [s.name for s in db.get_message_by_name(message).signals
+               if not s.name.endswith(("_CRC", "_Counter"))]
+        assert sorted(dbc) == sorted(names), message
+    # SPEC §8.1's own names, typed in from its text (the two status counts are ours)
+    assert SIGNALS[Message.CLUTCH_CMD] == ("ClutchCmd_Current", "ClutchCmd_Tick")
+    assert SIGNALS[Message.CLUTCH_MEAS] == ("ClutchMeas_Torque", "ClutchMeas_Tick")
 
 
 @pytest.mark.parametrize("key", list(VALUE_TABLES))

@@ -112,6 +112,16 @@ def test_a_renamed_message_is_one_line(edited_dbc, run_main):
     assert f"{path}: no message ECU_ClutchMeas" in line and "ECU_Meas" in line
 
 
+@pytest.mark.parametrize("old, new, where", [
+    ('1 "running"', '1 "run"', "ECU_Status.Status_State"),                 # a renamed value
+    ('1 "start" 2 "abort"', '1 "abort" 2 "start"', "TCU_TrialCtrl.TrialCtrl_Request")])  # swapped raw values
+def test_a_value_table_that_is_not_the_specs_is_one_line(edited_dbc, run_main, tmp_path, old, new, where):
+    path = edited_dbc(old, new)
+    line = one_line(run_main(LEARN + ["--out", "r"]))
+    assert f"{path}: {where}: value table" in line and new in line and old in line
+    assert not (tmp_path / "r" / "run.json").exists()
+
+
 @pytest.mark.slow
 def test_the_direct_loop_needs_no_dbc(edited_dbc, run_main, tmp_path):
     edited_dbc("BO_ 272 ECU_ClutchMeas:", "BO_ 272 ECU_Meas:")
