@@ -301,9 +301,7 @@ cdef class CompiledFrames:
                 else:
                     value = raw
                 PyDict_SetItem(values, p.sig_names[i], value)
-            if p.protected:
-                return _decoded(p.name, values, _OUT_OF_RANGE if bad else _OK,
-                                <int>((packed >> p.counter_start) & 0xF), bad)
-            return _decoded(p.name, values, _OUT_OF_RANGE if bad else _OK, None, bad)
+            counter = <int>((packed >> p.counter_start) & 0xF) if p.protected else None
+            return _decoded(p.name, values, _OUT_OF_RANGE if bad else _OK, counter, bad)
         except Exception:
             return self._py_decode(msg)

@@ -215,6 +215,16 @@ def section_sizes(elf: Path) -> dict[str, int]:
     return sizes
 
 
+def memory(elf: Path) -> dict[str, int]:
+    """Flash (code + read-only data + the .data initialisers), static RAM (.data +
+    .bss, without the reserved stack) and the reserved stack of an ELF [bytes];
+    a bench image's .stimulus section (the recorded trial it replays) is not firmware."""
+    sizes = section_sizes(elf)
+    return {"flash_bytes": sizes.get(".text", 0) + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0),
+            "static_ram_bytes": sizes.get(".data", 0) + sizes.get(".bss", 0),
+            "stack_reserved_bytes": sizes.get(".stack", 0)}
+
+
 @dataclass(frozen=True)
 class LawCost:
     """One firmware image: the observer's tick and one law's update."""
@@ -257,16 +267,13 @@ def measure(law: str, opt: str = "-O2") -> LawCost:
     if len(counts) != N_TICKS + 1:
         raise TargetError(f"bench image gave {len(counts)} marked segments, expected {N_TICKS + 1}")
     ticks = counts[:N_TICKS]
-    sizes = section_sizes(elf)
-    # flash: code + read-only data + the .data initialisers; the .stimulus
-    # section (the recorded trial the bench replays) is not firmware
-    flash = sizes.get(".text", 0) + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0)
-    ram = sizes.get(".data", 0) + sizes.get(".bss", 0)
+    mem = memory(elf)
     stack = [int(line.split()[1]) for line in stdout.splitlines() if line.startswith("stack_bytes ")]
     if not stack:
         raise TargetError(f"bench image printed no stack figure: {stdout!r}")
     return LawCost(law=law, opt=opt, tick_max=max(ticks), tick_mean=sum(ticks) / len(ticks),
-                   update=counts[N_TICKS], flash_bytes=flash, static_ram_bytes=ram, stack_bytes=stack[0])
+                   update=counts[N_TICKS], flash_bytes=mem["flash_bytes"],
+                   static_ram_bytes=mem["static_ram_bytes"], stack_bytes=stack[0])
 
 
 def run_bench(opt: str = "-O2") -> dict:

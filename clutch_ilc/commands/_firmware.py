@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,10 +27,6 @@ from clutch_ilc.learning import checkpoint
 from clutch_ilc.learning.methods import build_method
 from clutch_ilc.learning.report import plot_all, write_method_files, write_summary
 from clutch_ilc.commands import _bus
-
-#: QEMU -icount shift=0: 1 instruction = 1 ns; the board's timer counts at 25 MHz
-INSTRUCTIONS_PER_TIMER_TICK = 40
-
 
 def check_args(args) -> None:
     """Refuse what a firmware run cannot do, before anything is written."""
@@ -55,13 +50,12 @@ def check_args(args) -> None:
 def target_info(image: Path, kind: str) -> dict:
     if kind == "sil":
         return {"on": f"host {platform.machine()} ({platform.system()}), gcc -std=c99 -O2"}
+    from clutch_ilc import bench_target
+
     info = {"on": "qemu-system-arm -M mps2-an386 (Cortex-M4F), arm-none-eabi-gcc -Os, -icount shift=0"}
     try:
-        out = subprocess.run(["arm-none-eabi-size", str(image)], capture_output=True, text=True,
-                             check=True).stdout.split("\n")[1].split()
-        text, data, bss = (int(v) for v in out[:3])
-        info.update(flash_bytes=text + data, static_ram_bytes=data + bss)
-    except (OSError, subprocess.CalledProcessError, IndexError, ValueError):
+        info.update(bench_target.memory(image))
+    except (OSError, bench_target.TargetError):
         pass
     return info
 
@@ -141,15 +135,8 @@ def run_firmware_learn(args, cfg, methods: list[str], out: Path) -> dict:
     tcu = {"kind": kind, **target_info(image, kind), "law": method,
            "arithmetic": "float32 (kernel target)" if method in fw.FIRMWARE_FLOAT32 else "fixed point (kernel q)",
            "lockstep_ticks_per_s": info["ticks_per_s"], "ecu": info["ecu"], "firmware": report}
-    if kind == "pil" and report.get("ticks"):
-        per = INSTRUCTIONS_PER_TIMER_TICK / report["ticks"]
-        tcu["instructions_per_tick"] = round(report["tick_work_timer"] * per)
-        tcu["instructions_per_tick_with_slcan"] = round(report["busy_timer"] * per)
-        tcu["instructions_per_tick_worst"] = report.get("tick_max_timer", 0) * INSTRUCTIONS_PER_TIMER_TICK
-        if report.get("updates"):
-            tcu["instructions_per_update"] = round(report["update_timer"] * INSTRUCTIONS_PER_TIMER_TICK
-                                                   / report["updates"])
-        tcu["stack_bytes"] = report.get("stack_bytes")
+    if kind == "pil":
+        tcu.update(fw.pil_costs(report))
     write_method_files(out, res, setup.reference.torque, setup.reference.piston_position)
     extra = {"tcu": tcu, "trial_path": {"path": "bus", "interface": "slcan", "channel": f"socket://127.0.0.1",
                                         "ecu": "in-process (firmware_sim.ecu_node)", "mode": "lockstep",

@@ -82,6 +82,10 @@ class Section:
 # The nominal parameters: all strictly positive except these.
 _NOMINAL_RULES = {"P_t": non_negative, "I_0": non_negative, "dw": non_negative, "k_g": non_negative}
 
+#: the rules of a [norm_optimal]-shaped section beyond "positive"
+_NORM_OPTIMAL_RULES = {"w_d": non_negative, "beta_min": non_negative, "beta_fill_decay": non_negative,
+                       "beta_ramp_decay": non_negative, "beta_split_s": any_value}
+
 SECTIONS: dict[str, Section] = {
     "nominal": Section("nominal", ClutchParams, positive, _NOMINAL_RULES,
                        exclude=("k_rs", "c_p", "sq_factor")),
@@ -99,13 +103,9 @@ SECTIONS: dict[str, Section] = {
     "conventional": Section("conventional", ConventionalSettings, non_negative,
                             {"s2_cap": positive, "error_cutoff_hz": positive}),
     "plead": Section("plead", PleadSettings, positive, {"lead_ticks": non_negative}),
-    "norm_optimal": Section("norm_optimal", NormOptimalSettings, positive,
-                            {"w_d": non_negative, "beta_min": non_negative, "beta_fill_decay": non_negative,
-                             "beta_ramp_decay": non_negative, "beta_split_s": any_value}),
+    "norm_optimal": Section("norm_optimal", NormOptimalSettings, positive, _NORM_OPTIMAL_RULES),
     "robust_norm_optimal": Section("robust_norm_optimal", RobustNormOptimalSettings, positive,
-                                   {"w_d": non_negative, "beta_min": non_negative,
-                                    "beta_fill_decay": non_negative, "beta_ramp_decay": non_negative,
-                                    "beta_split_s": any_value,
+                                   {**_NORM_OPTIMAL_RULES,
                                     "end_weight": lambda v: None if v >= 1 else "must be >= 1 (1: no weighting)"}),
 }
 

@@ -161,7 +161,7 @@ def shared_setup(cfg: Config, *, kernel: str = "f64") -> tuple[Reference, object
 
 
 def norm_optimal_law(cfg: Config, ref: Reference, s, *, kernel: str = "f64", error_weight=None,
-                     params=None) -> norm_optimal.NormOptimalLaw:
+                     params=None, name: str = "norm-optimal") -> norm_optimal.NormOptimalLaw:
     """The NormOptimalLaw of settings `s` (a [norm_optimal]-shaped section: weights, Q-filter,
     the phased step schedule split at t_c + beta_split_s), on the nominal model unless `params`."""
     schedule = norm_optimal.PhasedSchedule(
@@ -171,7 +171,8 @@ def norm_optimal_law(cfg: Config, ref: Reference, s, *, kernel: str = "f64", err
     return norm_optimal.NormOptimalLaw(cfg.nominal_params if params is None else params, ref, cfg.trial.Ts,
                                        w_u=s.w_u, w_d=s.w_d, schedule=schedule,
                                        qfilter=ilc.QFilterSettings(cutoff_hz=s.error_cutoff_hz),
-                                       substeps=cfg.observer.substeps, kernel=kernel, error_weight=error_weight)
+                                       substeps=cfg.observer.substeps, kernel=kernel, error_weight=error_weight,
+                                       name=name)
 
 
 def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) -> MethodSetup:
@@ -208,8 +209,7 @@ def build_method(cfg: Config, name: str, *, kernel: str = "f64", shared=None) ->
         weight = None
         if name == "robust-norm-optimal":
             weight = norm_optimal.end_weight(ref.torque.shape[0], s.end_weight, s.end_weight_ticks)
-        inner = norm_optimal_law(cfg, ref, s, kernel=kernel, error_weight=weight)
-        inner.name = name
+        inner = norm_optimal_law(cfg, ref, s, kernel=kernel, error_weight=weight, name=name)
         law = ConfiguredLaw(inner, name, asdict(s), Ts)
     else:
         s = cfg.plead

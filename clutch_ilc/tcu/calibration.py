@@ -98,7 +98,7 @@ def _norm_optimal_block(cfg, setup, n: int) -> str:
                                + ",".join(_f32(x) for x in np.asarray(vals).ravel()) + "};\n")
     darr = lambda name, vals: (f"static const double {name}[{len(vals)}] = {{"  # noqa: E731
                                + ",".join(_f64(x) for x in np.asarray(vals, float).ravel()) + "};\n")
-    f = lambda x: _f32(x)  # noqa: E731
+    f = _f32
     x0 = np.asarray(setup.observer.x_hat0, float)
     from ilc_core.laws.ilc import U_MAX, U_MIN
     nodes = int(t["F0"].shape[0])
@@ -116,8 +116,9 @@ def _norm_optimal_block(cfg, setup, n: int) -> str:
                       darr("NO_BETA", pairs)])
     weighted = ""
     if robust:
-        arrays += _sqw_tail(inner, n, farr)
-        weighted = f"\n    .sqw_tail = NO_SQW_TAIL, .n_sqw_tail = {n - _sqw_head(inner)},"
+        tail, n_tail = _sqw_tail(inner, n, farr)
+        arrays += tail
+        weighted = f"\n    .sqw_tail = NO_SQW_TAIL, .n_sqw_tail = {n_tail},"
     body = f"""
 static const tcu_cal_no_t TCU_CAL_NO = {{
     .model = {{NULL, NULL, NULL, NULL, NULL, {nodes}, {f(k["inv_step"])}, {f(k["k2"])},
@@ -135,24 +136,20 @@ static const tcu_cal_no_t TCU_CAL_NO = {{
     return arrays + body
 
 
-def _sqw_head(inner) -> int:
-    """Ticks at the start of the trial whose float32 sqrt(q_k) is exactly 1.0f."""
+def _sqw_tail(inner, n: int, farr) -> tuple[str, int]:
+    """(C array, length) of the robust law's error weight as the firmware holds it:
+    float32(sqrt(q_k)) exactly as the host hands it to the kernel (NormOptimalLaw._sqw32),
+    only from its first value that is not 1.0f on (the weight rises only over the
+    trial's end: `end_weight`); the firmware fills the ticks before it with 1.0f."""
     w = inner._sqw32
     if w is None:
         raise ConfigError("robust-norm-optimal's law has no error weight")
-    off = np.flatnonzero(w != np.float32(1.0))
-    return int(off[0]) if off.size else int(w.shape[0])
-
-
-def _sqw_tail(inner, n: int, farr) -> str:
-    """The robust law's error weight as the firmware holds it: float32(sqrt(q_k)) exactly as the
-    host hands it to the kernel (NormOptimalLaw._sqw32), only from its first value that is not
-    1.0f on (the weight rises only over the trial's end: `end_weight`)."""
-    w = np.asarray(inner._sqw32, np.float32)
+    w = np.asarray(w, np.float32)
     if w.shape != (n,):
         raise ConfigError(f"robust-norm-optimal's error weight has {w.shape} values, the trial {n} ticks")
-    head = _sqw_head(inner)
-    return farr("NO_SQW_TAIL", w[head:] if head < n else np.ones(1, np.float32))
+    off = np.flatnonzero(w != np.float32(1.0))
+    head = int(off[0]) if off.size else n
+    return farr("NO_SQW_TAIL", w[head:] if head < n else np.ones(1, np.float32)), n - head
 
 
 def calibration(cfg, method: str, *, expect_bench_truth: bool = True,

@@ -69,6 +69,27 @@ STACK_BYTES = 4096
 F32_NODES_MAX = 1024
 
 
+#: QEMU -icount shift=0: 1 instruction = 1 ns; the board's timer counts at 25 MHz
+INSTRUCTIONS_PER_TIMER_TICK = 40
+
+
+def pil_costs(report: dict) -> dict:
+    """The instruction counts of a PIL run from the firmware's report (its timer readings
+    x INSTRUCTIONS_PER_TIMER_TICK): per tick (mean of the tick's work, its worst, and
+    every poll that handled a frame while running), per learning update, and the
+    deepest stack; {} if the report has no ticks."""
+    per = INSTRUCTIONS_PER_TIMER_TICK
+    if not report.get("ticks"):
+        return {}
+    out = {"instructions_per_tick": round(report["tick_work_timer"] * per / report["ticks"]),
+           "instructions_per_tick_worst": report.get("tick_max_timer", 0) * per,
+           "instructions_per_tick_with_slcan": round(report["busy_timer"] * per / report["ticks"])}
+    if report.get("updates"):
+        out["instructions_per_update"] = round(report["update_timer"] * per / report["updates"])
+    out["stack_bytes"] = report.get("stack_bytes")
+    return out
+
+
 class FirmwareError(ClutchIlcError, RuntimeError):
     """The firmware could not be built, started, or stopped talking."""
 

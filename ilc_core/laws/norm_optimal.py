@@ -303,6 +303,7 @@ class NormOptimalLaw(_LawBase):
     kernel : "f64" (compiled), "oracle" (dense NumPy), "f32" (the target's float32 C kernel)
         or "q" (runs "f64": no fixed-point version).
     error_weight : q (N,) > 0, the per-tick weight on the error (`end_weight`), or None (q = 1).
+    name : the law's name in its description (a weighted variant names itself).
 
     `update(trial)` uses the trial's number (`trial.number`, 1-based, as the
     learning loop's StoredTrial carries it) when it is set (> 0) and otherwise
@@ -315,8 +316,10 @@ class NormOptimalLaw(_LawBase):
     def __init__(self, params: ClutchParams, reference: Reference, Ts: float, *, w_u: float, w_d: float = 0.0,
                  schedule: BetaSchedule | PhasedSchedule = BetaSchedule(),
                  qfilter: QFilterSettings = QFilterSettings(),
-                 substeps: int = 4, kernel: str = "f64", error_weight: np.ndarray | None = None):
+                 substeps: int = 4, kernel: str = "f64", error_weight: np.ndarray | None = None,
+                 name: str = "norm-optimal"):
         kernel = parse_kernel(kernel, NO_KERNELS, ConfigError, "norm-optimal")
+        self.name = name
         super().__init__(params, reference, Ts, qfilter.cutoff_hz, Kernel.F64 if kernel == Kernel.F32 else kernel)
         self.kernel = kernel
         _check_weights(w_u, w_d)

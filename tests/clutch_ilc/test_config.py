@@ -143,13 +143,8 @@ def test_config_section_robust_norm_optimal():
     q = law.law.q
     assert q[-1] == s.end_weight and q[0] == 1.0 and law.law.w_d == s.w_d
     assert build_method(cfg, "norm-optimal").law.law.q is None      # today's law keeps q = 1
-    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] end_weight"):
-        cfg.with_values("robust_norm_optimal", end_weight=0.5)
-    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] end_weight_ticks"):
-        cfg.with_values("robust_norm_optimal", end_weight_ticks=0.0)
-    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] beta0"):
-        cfg.with_values("robust_norm_optimal", beta0=3.0)
-    with pytest.raises(ConfigError, match=r"\[robust_norm_optimal\] error_cutoff_hz"):
-        cfg.with_values("robust_norm_optimal", error_cutoff_hz=600.0)
+    for key, bad in (("end_weight", 0.5), ("end_weight_ticks", 0.0), ("beta0", 3.0), ("error_cutoff_hz", 600.0)):
+        with pytest.raises(ConfigError, match=rf"\[robust_norm_optimal\] {key}"):
+            cfg.with_values("robust_norm_optimal", **{key: bad})
     # the target runs its float32 kernel, with the weight (one C source, docs/target.md)
     assert build_method(cfg, "robust-norm-optimal", kernel="target").law.law.kernel == "f32"

@@ -154,17 +154,13 @@ class FaultLink(can.BusABC):
 
 
 def image_size(kind, cfg, method) -> dict:
-    """flash (text + data) and static RAM (data + bss + the reserved stack) of the PIL image."""
-    import subprocess
+    """flash, static RAM and the reserved stack of the PIL image (clutch_ilc.bench_target.memory)."""
+    from clutch_ilc import bench_target
 
     if kind != "pil":
         return {}
-    image = fw.build_pil(tcu_cal.write_calibration(cfg, method, setup=setup_of(cfg, method)), method)
-    out = subprocess.run(["arm-none-eabi-size", "-A", str(image)], capture_output=True, text=True, check=True).stdout
-    sec = {ln.split()[0]: int(ln.split()[1]) for ln in out.splitlines()[2:] if len(ln.split()) >= 3}
-    flash = sec.get(".text", 0) + sec.get(".ARM.exidx", 0) + sec.get(".data", 0)
-    return {"flash_bytes": flash, "static_ram_bytes": sec.get(".data", 0) + sec.get(".bss", 0),
-            "stack_reserved_bytes": sec.get(".stack", 0)}
+    return bench_target.memory(fw.build_pil(tcu_cal.write_calibration(cfg, method, setup=setup_of(cfg, method)),
+                                            method))
 
 
 def equality(kind, method, n, nvm_dir) -> dict:
@@ -181,11 +177,7 @@ def equality(kind, method, n, nvm_dir) -> dict:
            "max_error_first_last_nm": [mx[0], mx[-1]], "ecu_bad_frames": info["ecu"]["bad_frames"],
            "lockstep_ticks_per_s": info["ticks_per_s"], "firmware_state": rep["state"]}
     if kind == "pil":
-        out.update(instructions_per_tick=round(rep["tick_work_timer"] * 40 / rep["ticks"]),
-                   instructions_per_tick_worst=rep["tick_max_timer"] * 40,
-                   instructions_per_tick_with_slcan=round(rep["busy_timer"] * 40 / rep["ticks"]),
-                   instructions_per_update=round(rep["update_timer"] * 40 / max(1, rep["updates"])),
-                   stack_bytes=rep["stack_bytes"], **image_size(kind, cfg, method))
+        out.update(**fw.pil_costs(rep), **image_size(kind, cfg, method))
     return out
 
 

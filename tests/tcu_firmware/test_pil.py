@@ -71,11 +71,6 @@ def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchai
     """norm-optimal and robust-norm-optimal (its error weight) in float32 on the Cortex-M4F: 2 trials
     bit for bit like `learn --kernel target`, and each image within SPEC §10 (flash and static RAM
     <= 64 KiB, stack <= 4 KiB, tick <= 8,400, float32 update <= 20,000,000 instructions)."""
-    import subprocess
-
-    from clutch_ilc.tcu import calibration as tcu_cal
-    from clutch_ilc.tcu import firmware as fw
-
     cfg = runs.config(2)
     cur, mx, rmse = runs.host_q(cfg, method)
     res, info, report = runs.firmware("pil", cfg, tmp_path, method)
@@ -85,9 +80,7 @@ def test_pil_norm_optimal_float32_equals_host_target_within_budgets(arm_toolchai
     assert report["tick_work_timer"] * 40 / report["ticks"] <= 8_400
     assert 100_000 < report["update_timer"] * 40 <= 20_000_000
     assert 0 < report["stack_bytes"] <= 4096
-    image = fw.build_pil(tcu_cal.write_calibration(cfg, method, setup=runs.setup_of(cfg, method)), method)
-    text, data, bss = (int(v) for v in subprocess.run(["arm-none-eabi-size", str(image)], capture_output=True,
-                                                      text=True, check=True).stdout.split("\n")[1].split()[:3])
-    assert text + data <= 65_536 and data + bss <= 65_536
+    mem = runs.image_size("pil", cfg, method)
+    assert mem["flash_bytes"] <= 65_536 and mem["static_ram_bytes"] + mem["stack_reserved_bytes"] <= 65_536
     if method == "robust-norm-optimal":     # and at the default 300 trials (16 bytes of step a trial)
         assert runs.image_size("pil", runs.config(300), method)["flash_bytes"] <= 65_536
